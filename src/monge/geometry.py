@@ -5,7 +5,9 @@ mesh of the domain and the material points sit at the element barycentres, carry
 volume. Boxes get a structured mesh (an interval into segments, a square into two triangles, a cube
 into the six Kuhn tetrahedra that share its main diagonal), which has no slivers. Balls and
 cylinders get a lattice of interior nodes plus nodes on the boundary at spacing ≈ h, meshed by a
-Delaunay triangulation (scipy.spatial); elements of vanishing volume are dropped.
+Delaunay triangulation (scipy.spatial); elements of vanishing volume are dropped, and the flat
+slivers that Delaunay makes of a curved surface are merged into their neighbours (their points
+would sit on the hull with a volume barely tied to the nodes' motion).
 
 The boundary nodes are flagged: they carry the no-flux / slip walls. :meth:`Domain.constrain`
 turns a proposed nodal motion into one that slides boundary nodes along the wall and keeps every
@@ -62,7 +64,65 @@ def _mesh_from_elements(nodes, elements, boundary, min_rel_volume=1e-10, h=1.0) 
         new[used] = np.arange(used.sum())
         nodes, boundary, elements = nodes[used], boundary[used], new[elements]
     points = nodes[elements].mean(axis=1)
+    elements, points, vol = _merge_slivers(elements, points, vol, boundary)
     return Mesh(np.ascontiguousarray(nodes), elements, points, vol, boundary)
+
+
+def _merge_slivers(elements: np.ndarray, points: np.ndarray, vol: np.ndarray,
+                   boundary: np.ndarray, ratio: float = 0.2
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Merge the slivers of a Delaunay mesh of a curved surface into their neighbours.
+
+    Four nodes of two neighbouring rings on a cylinder are nearly coplanar, and Delaunay
+    joins them into a flat simplex whose volume is the sagitta's, ∝ h²/R: 4.5–9 % of the
+    median at h = 0.6–1.2 mm on the Taylor rod, 6–10 % of the points. A material point
+    there sits on the hull, where the LME gradients are steepest and the point's volume is
+    barely tied to the nodes' motion; in plastic flow such points dilate by 40 % while the
+    nodal average stays at 1 (and they set the stable time step). A sliver — every vertex on
+    the boundary and a volume below ``ratio`` × the median — gives its volume in equal
+    shares to the neighbours that share a face with it and are not slivers; each of these
+    moves to the barycentre of what it holds, so the volume and its first moment (a linear
+    field's integral) stay exact. A sliver without such a neighbour is kept.
+
+    Example:
+        >>> import numpy as np
+        >>> nodes = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0.35, 0.35, 0.35]])
+        >>> el = np.array([[0, 1, 2, 3], [1, 2, 3, 4]])  # the second: flat, on the first
+        >>> vol = simplex_volumes(nodes.astype(float), el)
+        >>> e, x, v = _merge_slivers(el, nodes[el].mean(axis=1), vol, np.ones(5, bool),
+        ...                          ratio=0.5)
+        >>> e.shape, bool(np.isclose(v.sum(), vol.sum()))
+        ((1, 4), True)
+        >>> bool(np.allclose(x[0] * v[0], (nodes[el].mean(axis=1) * vol[:, None]).sum(0)))
+        True
+    """
+    ne, k = elements.shape
+    if ne < 2 or k < 3:
+        return elements, points, vol
+    sliver = boundary[elements].all(axis=1) & (vol < ratio * np.median(vol))
+    if not sliver.any():
+        return elements, points, vol
+    # Face adjacency: the k faces of each simplex (one vertex left out), sorted; a face
+    # shared by two simplices appears twice, next to itself in lexicographic order.
+    faces = np.concatenate([np.delete(elements, j, axis=1) for j in range(k)])
+    faces.sort(axis=1)
+    owner = np.tile(np.arange(ne), k)
+    order = np.lexsort(faces.T[::-1])
+    f, o = faces[order], owner[order]
+    same = np.all(f[1:] == f[:-1], axis=1)
+    a, b = o[:-1][same], o[1:][same]
+    pairs = np.concatenate([np.stack([a, b], 1), np.stack([b, a], 1)])
+    pairs = pairs[sliver[pairs[:, 0]] & ~sliver[pairs[:, 1]]]  # (sliver, its host)
+    if pairs.size == 0:
+        return elements, points, vol
+    shares = np.bincount(pairs[:, 0], minlength=ne)
+    dv = vol[pairs[:, 0]] / shares[pairs[:, 0]]
+    V = vol.copy()
+    M = vol[:, None] * points
+    np.add.at(V, pairs[:, 1], dv)
+    np.add.at(M, pairs[:, 1], dv[:, None] * points[pairs[:, 0]])
+    keep = ~sliver | (shares == 0)
+    return elements[keep], M[keep] / V[keep, None], V[keep]
 
 
 def clip(mesh: Mesh, lower: np.ndarray, upper: np.ndarray, h: float) -> Mesh:
