@@ -117,6 +117,7 @@ class Model:
     ell_factor: np.ndarray | float = 1.0  # ℓ_p = ell_factor_p / |∇N|_p; ℓ = h at t = 0
     contact_modulus: np.ndarray | None = None  # (P,) ρ₀c₀² of the initial state, for contact
     inertia_floor: np.ndarray | float = 0.0  # (n,) least nodal inertia (see _inertia)
+    orphan_mass: np.ndarray | float = 0.0  # (n,) below it a node follows its material
     averaging: np.ndarray | None = None  # (P,) β of the volumetric averaging (see step)
     consume_states: bool = False
 
@@ -268,26 +269,34 @@ def init(case: FlowCase) -> tuple[Model, State]:
     l_a = _momentum(sf, state)
     if transfer == "nodal":
         state = replace(state, node_momentum=l_a)
-        floor = np.zeros(X.shape[0])
+        model.inertia_floor = INERTIA_FLOOR * m_a
+        # Orphaned nodes follow their material in bodies that do not fracture only: in an
+        # eroding body a node's last live points are a crack flank or a fragment, and moving
+        # the node with them tore the supports (the T/D = 0.3 perforation stopped at 1.4 µs
+        # with a degenerate support); there the inertia floor alone is kept.
+        model.orphan_mass = np.zeros(X.shape[0])
         for body, ns in zip(case.bodies, nsl, strict=True):
-            if body.fracture is not None:
-                floor[ns] = INERTIA_FLOOR * m_a[ns]
-        model.inertia_floor = floor
+            if body.fracture is None:
+                model.orphan_mass[ns] = ORPHAN * m_a[ns]
     state = replace(state, node_velocity=l_a / np.where(m_a > 0, m_a, 1.0)[:, None])
     return model, state
 
 
-# A node of a fracturing body keeps at least this fraction of its initial lumped mass as its
-# inertia (see _inertia).
+# A node keeps at least this fraction of its initial lumped mass as its inertia (see _inertia).
 INERTIA_FLOOR = 0.1
+# A node whose lumped mass falls below this fraction of its initial one moves with the
+# material it touches (see the nodal transfer in step).
+ORPHAN = 0.01
 
 
 def _inertia(model: Model, m_a: np.ndarray) -> np.ndarray:
     """The nodal inertia of the nodal transfer: the lumped mass, but at least a tenth of the
-    initial one at the nodes of a fracturing body. Where eigenerosion has taken nearly all the
-    material of a node, the few per cent of a point's mass left would give it a tiny inertia
-    under forces that do not shrink with it: such nodes reached 4× the impact speed and set
-    the time step. This is selective mass scaling, as explicit codes do for their stable step
+    initial one. Where eigenerosion has taken nearly all the material of a node, or a fold of
+    the surface has left a node behind the points (the upper side of a Taylor rod's lip: a
+    node at 1e-4 of its initial mass), the little mass left would give it a tiny inertia
+    under forces that do not shrink as fast: such nodes reached 3–4× the impact speed, set
+    the time step and, flying off along the wall, the measured foot radius (12 mm against
+    7.3 mm). This is selective mass scaling, as explicit codes do for their stable step
     (the momentum l_a = m̃_a v_a is carried and updated by the forces, so Σ_a l_a stays exact;
     the kinetic energy is ½ Σ l_a²/m̃_a)."""
     return np.maximum(m_a, model.inertia_floor)
@@ -558,11 +567,13 @@ def _uniform_stress_correction(model: Model, state: State, Vs: np.ndarray) -> np
     corners; inside, a part that grows with the distortion of the cloud and, under a
     pressure, feeds an instability (the discrete volume Σ V_p is not pinned by the walls, and a
     pressurised gas at rest in a box starts to move). It is added back (+σ̄_a s_a) at interior
-    nodes (|s_a| h/V_a < 0.2; about 2 on a boundary) and, tangentially, at wall nodes; free
-    surfaces keep the full force. Only in walled (box) containers, where walls confine the
-    pressure and break momentum conservation anyway: without walls the forces stay the exact,
-    momentum-conserving ones. ``discretization.stress_correction``: "walls" (default) near
-    the walls only (three spacings), which keeps a confined gas at rest at rest; "interior"
+    nodes (|s_a| h/V_a < 0.2; about 2 on a boundary) and, tangentially, at wall nodes whose
+    tangential part is small against the normal one (not where a free surface meets the
+    wall); free surfaces keep the full force. Only in walled (box) containers, where walls
+    confine the pressure and break momentum conservation anyway: without walls the forces
+    stay the exact, momentum-conserving ones. ``discretization.stress_correction``: "walls"
+    (default) near the walls only (three spacings), which keeps a confined gas at rest at
+    rest; "interior"
     at every interior node, which also keeps a perturbed confined gas stable over long runs
     but, no longer the exact gradient of the discrete energy, costs shock accuracy (Sod L2(v)
     0.027 → 0.040); "none"."""
@@ -592,8 +603,14 @@ def _uniform_stress_correction(model: Model, state: State, Vs: np.ndarray) -> np
     # Exactly: s_a = 0 inside, s_a normal to the wall on it; the rest is quadrature error.
     interior = ok & ~on.any(axis=1) & (np.linalg.norm(sa, axis=1) * state.node_h
                                        < 0.2 * np.where(ok, Va, 0.0))
-    wall = ok & on.any(axis=1)
-    err = np.where(interior[:, None], sa, 0.0) + np.where(wall[:, None] & ~on, sa, 0.0)
+    # Where a free surface meets the wall (the rim of a Taylor rod's impact face, the top
+    # corner of a water column) the tangential part of s_a is real, as large as its normal
+    # part (measured ≥ 0.83 of it at the rim, against ≤ 0.04 elsewhere on the face and ≤ 0.18
+    # of quadrature error on the walls of a Sod channel): there the full force is kept.
+    tangential = np.where(on, 0.0, sa)
+    wall = ok & on.any(axis=1) & (np.linalg.norm(tangential, axis=1)
+                                  < 0.5 * np.linalg.norm(np.where(on, sa, 0.0), axis=1))
+    err = np.where(interior[:, None], sa, 0.0) + np.where(wall[:, None], tangential, 0.0)
     rows = np.flatnonzero(interior | wall)
     corr[rows] = np.matmul(sbar[rows], err[rows, :, None])[:, :, 0]
     return corr
@@ -805,6 +822,19 @@ def step(model: Model, state: State, dt: float) -> State:
         # given back by a uniform shift, so that Σ_a l_a changes only by the forces.
         m_new = _inertia(model, node_mass)
         l_new = m_new[:, None] * v_new
+        orphan = node_mass < model.orphan_mass
+        if orphan.any():
+            # A node that has (nearly) lost its material — left behind where the surface of
+            # a Taylor rod's lip folds — feels forces ∝ N_a, tiny, over its floored inertia,
+            # and a compressed neighbour pushes it outward harder the farther it is (∇N_a/N_a
+            # grows with the distance): such nodes flew off at 700 m/s. It moves with the
+            # material it still touches (its points' mass-weighted velocity, or rests if it
+            # touches none); the shift below keeps Σ l_a, and the loss books the energy.
+            i = np.flatnonzero(orphan)
+            mv = scatter(new_sf, state.mass[:, None] * vel)[i]
+            held = node_mass[i] > 0
+            l_new[i] = np.where(held[:, None], m_new[i, None] * mv
+                                / np.where(held, node_mass[i], 1.0)[:, None], 0.0)
         target = (m_a[:, None] * v_new).sum(axis=0)
         if fresh is not None:
             target -= state.mass[fresh] @ vel[fresh]
