@@ -1,10 +1,11 @@
 """The Taylor anvil (examples/taylor_anvil.toml): a coarse copper rod for the first microseconds
-of the impact, checking invariants that a broken solver or material would violate, and the
-post-processing of monge.taylor on a synthetic cloud.
+of the impact, checking invariants that a broken solver or material would violate; the whole
+impact of both rods against the references; and the post-processing of monge.taylor on a
+synthetic cloud.
 
-The comparison with the published final shape needs the whole impact (≈ 80 µs) at h ≤ 1 mm and
-is done by ``python benchmarks/bench_taylor_anvil.py --full``; the references are kept here so
-that the two agree:
+The comparison with the published final shape needs the whole impact (≈ 80 µs): it is done here
+at h = 1 mm (about 2 min per rod), and at any h by ``python benchmarks/bench_taylor_anvil.py
+--full``; the references are kept here so that the two agree:
 
 - copper, 227 m/s (elastic–linear-hardening benchmark copper): final length 21.26–21.66 mm,
   foot radius 6.89–7.24 mm (Kamoulakos 1990; Zhu & Cescotto 1995; Camacho & Ortiz 1997;
@@ -84,11 +85,12 @@ def test_mass_is_exact_and_nothing_inverts(early_impact):
     # plastic flow is isochoric: the volume the material sees (det F, half of it averaged
     # over the nodes against locking) changes only elastically, by at most the impact
     # pressure over the bulk modulus, ρ c v / K ≈ 9.3 GPa / 130 GPa ≈ 7 %
-    assert np.max(np.abs(J - 1.0)) < 0.15
-    # and a point's own volume stays near it: they differ by the half not averaged (most at
-    # the slivers of the lateral surface, 10 % at h = 1.2 mm)
+    # (measured 3.7 %; 19 % at a sliver of the lateral surface before they were merged)
+    assert np.max(np.abs(J - 1.0)) < 0.075
+    # and a point's own volume stays near it: they differ by the half not averaged (measured
+    # 3.4 %; 10–40 % at the slivers before they were merged)
     dv = s.volume / early_impact["volume0"] - 1.0
-    assert np.max(np.abs((1.0 + dv) / J - 1.0)) < 0.15
+    assert np.max(np.abs((1.0 + dv) / J - 1.0)) < 0.05
     # no wave has reached the rear half yet (the elastic front is at c t ≈ 14 mm; the coarse
     # cloud smears it over a few spacings)
     assert np.max(np.abs(dv[s.points[:, 2] > 0.02])) < 5e-3
@@ -131,9 +133,9 @@ def test_energy_balance_and_plastic_work(early_impact):
     E = fin["energy"]
     balance = (E - K0 - fin["wall_work"] - fin["stabilization_work"]
                + fin["transfer_loss"]) / K0
-    # −1.7 % here, independent of Δt: the work of flow.py's wall-node force correction at the
-    # rim of the impact face is not booked (docs/solids.md, "Known problems" 2)
-    assert abs(balance) < 0.03
+    # measured −8.4e-4 (−1.7 % when flow.py's wall-node force correction still took the
+    # tangential force off the rim of the impact face, where the free surface meets the wall)
+    assert abs(balance) < 3e-3
     assert fin["wall_work"] <= 0.0  # an inelastic contact removes energy
     assert fin["energy_kinetic"] < K0
     # the dissipated energy is exactly the plastic work ∫σ_y dεᵖ (linear hardening)
@@ -146,6 +148,45 @@ def test_energy_balance_and_plastic_work(early_impact):
                   - fin["artificial_viscosity_heat"])
     assert wp > 0.01 * K0
     assert dissipated == pytest.approx(wp, rel=1e-9)
+
+
+# --- the whole impact against the references ------------------------------------------------
+
+FULL_H = 1.0e-3  # 6732 points, 1428 nodes: ≈ 2500 steps, about 2 min on one thread
+
+
+@pytest.mark.parametrize("example, reference", [
+    ("taylor_anvil.toml", taylor.COPPER_227), ("taylor_anvil_steel.toml", taylor.STEEL_287)])
+def test_the_final_shape_meets_the_issue_targets(example, reference):
+    """The whole 80 µs impact at h = 1 mm: final length within 2 % and foot radius within 5 %
+    of the references (issue 6; measured: copper +0.93 %, +2.5 %; steel +0.41 %, +1.7 %).
+    Before the slivers of the cylinder's Delaunay mesh were merged (session 5) the copper foot
+    was −3.4 % here but −9.3 % at h = 0.8 mm, and −20 % before the volumetric averaging."""
+    case = load_case(EXAMPLES / example, [f"discretization.h={FULL_H}", "output.vtk=false"])
+    end = case.time.end
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        model, state = flow.init(case)
+        mass0 = state.mass.sum()
+        K0 = 0.5 * mass0 * reference["velocity"] ** 2
+        while state.t < end:
+            state = flow.step(model, state, min(flow.stable_dt(model, state), end - state.t))
+    finally:
+        numba.set_num_threads(threads)
+    m = taylor.measure(state.nodes, layer=0.25 * FULL_H)
+    e = taylor.errors(m, reference)
+    assert abs(e["length_error"]) < 0.02, (m, e)
+    assert abs(e["foot_radius_error"]) < 0.05, (m, e)
+    assert state.mass.sum() == pytest.approx(mass0, rel=1e-14)
+    # the rod has stopped flattening: what is left is elastic ringing (and, for the steel,
+    # which springs back off the unilateral wall, a slow flight)
+    assert flow.energies(model, state)["energy_kinetic"] < 1e-2 * K0
+    # no node is left behind the material (a node that lost its points at the fold of the
+    # copper lip flew off to r = 12 mm before orphaned nodes followed their material)
+    r_nodes = np.hypot(state.nodes[:, 0], state.nodes[:, 1])
+    r_points = np.hypot(state.points[:, 0], state.points[:, 1])
+    assert r_nodes.max() < r_points.max() + FULL_H
 
 
 # --- monge.taylor on a synthetic cloud ------------------------------------------------------
