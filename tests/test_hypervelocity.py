@@ -74,14 +74,16 @@ def test_the_projectile_perforates_the_plate_and_leaves_a_debris_cloud(perforati
 
 def test_3d_fragmenting_impact_closes_its_energy_books_with_volumetric_averaging(tmp_path):
     """The thick-plate example (T/D = 0.9, 5.59 km/s, quarter model) on a coarse cloud
-    (h = 0.3 mm, 7432 points) to 0.6 µs: both bodies are plastic, so their volume change and
-    pressure are half averaged over the nodes (β = 0.5), and about 1200 points erode. Mass and
+    (h = 0.3 mm) to 0.6 µs, with the volume change and pressure of both (plastic) bodies
+    half averaged over the nodes (β = 0.5, the default of session 4); about 1200 points
+    erode. Mass and
     axial momentum stay exact, and the energy ledger closes: measured −0.15 %. When the forces
     were weighted by the points' own volumes instead of the volume the material sees
     (V⁰ det F̄), this run gained +0.75 % of energy that no ledger term books."""
     root = Path(__file__).resolve().parents[1]
     s = run(root / "examples" / "hypervelocity_impact_thick.toml", out=tmp_path,
             overrides=["discretization.h=0.0003", "time.end=6e-7", "output.vtk=false",
+                       "discretization.volumetric_averaging=0.5",
                        "output.plot=false", "output.every=100000"], quiet=True)
     assert s["status"] == "completed"
     assert s["final"]["eroded"] > 500

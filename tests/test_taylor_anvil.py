@@ -42,11 +42,13 @@ def test_reference_values_are_the_documented_ones():
     assert (st["L0"], st["R0"], st["velocity"]) == (32.4e-3, 3.2e-3, 287.0)
 
 
-@pytest.fixture(scope="module")
-def early_impact():
-    """A coarse copper rod run to 3 µs, its nodes measured every few steps."""
+@pytest.fixture(scope="module", params=[0.0, 0.5], ids=["beta0", "beta0.5"])
+def early_impact(request):
+    """A coarse copper rod run to 3 µs, its nodes measured every few steps; each point its own
+    volume (β = 0, the default) and half of it averaged over the nodes (β = 0.5)."""
     case = load_case(EXAMPLES / "taylor_anvil.toml",
-                     [f"discretization.h={H}", f"time.end={T_END}", "output.vtk=false"])
+                     [f"discretization.h={H}", f"time.end={T_END}", "output.vtk=false",
+                      f"discretization.volumetric_averaging={request.param}"])
     threads = numba.get_num_threads()
     numba.set_num_threads(1)  # as the driver runs small clouds: faster on a shared machine
     try:
@@ -82,13 +84,13 @@ def test_mass_is_exact_and_nothing_inverts(early_impact):
     J = s.materials[0]["J"]
     assert np.all(s.volume > 0) and np.all(J > 0)
     assert np.all(np.isfinite(s.stress)) and np.all(np.isfinite(s.nodes))
-    # plastic flow is isochoric: the volume the material sees (det F, half of it averaged
-    # over the nodes against locking) changes only elastically, by at most the impact
-    # pressure over the bulk modulus, ρ c v / K ≈ 9.3 GPa / 130 GPa ≈ 7 %
-    # (measured 3.7 %; 19 % at a sliver of the lateral surface before they were merged)
+    # plastic flow is isochoric: the volume the material sees (det F̄; at β = 0.5 half of it
+    # averaged over the nodes) changes only elastically, by at most the impact pressure over
+    # the bulk modulus, ρ c v / K ≈ 9.3 GPa / 130 GPa ≈ 7 % (measured 4.0 % at β = 0, 3.7 % at
+    # β = 0.5; 19 % at a sliver of the lateral surface before they were merged)
     assert np.max(np.abs(J - 1.0)) < 0.075
-    # and a point's own volume stays near it: they differ by the half not averaged (measured
-    # 3.4 %; 10–40 % at the slivers before they were merged)
+    # and a point's own volume stays near it: the same at β = 0; at β = 0.5 they differ by the
+    # half not averaged (measured 3.4 %; 10–40 % at the slivers before they were merged)
     dv = s.volume / early_impact["volume0"] - 1.0
     assert np.max(np.abs((1.0 + dv) / J - 1.0)) < 0.05
     # no wave has reached the rear half yet (the elastic front is at c t ≈ 14 mm; the coarse
@@ -133,8 +135,9 @@ def test_energy_balance_and_plastic_work(early_impact):
     E = fin["energy"]
     balance = (E - K0 - fin["wall_work"] - fin["stabilization_work"]
                + fin["transfer_loss"]) / K0
-    # measured −8.4e-4 (−1.7 % when flow.py's wall-node force correction still took the
-    # tangential force off the rim of the impact face, where the free surface meets the wall)
+    # measured −1.3e-3 (β = 0), −8.4e-4 (β = 0.5); −1.7 % when flow.py's wall-node force
+    # correction still took the tangential force off the rim of the impact face, where the
+    # free surface meets the wall
     assert abs(balance) < 3e-3
     assert fin["wall_work"] <= 0.0  # an inelastic contact removes energy
     assert fin["energy_kinetic"] < K0
@@ -159,9 +162,10 @@ FULL_H = 1.0e-3  # 6732 points, 1428 nodes: ≈ 2500 steps, about 2 min on one t
     ("taylor_anvil.toml", taylor.COPPER_227), ("taylor_anvil_steel.toml", taylor.STEEL_287)])
 def test_the_final_shape_meets_the_issue_targets(example, reference):
     """The whole 80 µs impact at h = 1 mm: final length within 2 % and foot radius within 5 %
-    of the references (issue 6; measured: copper +0.93 %, +2.5 %; steel +0.41 %, +1.7 %).
+    of the references (issue 6; measured: copper +0.71 %, −0.8 %; steel +0.44 %, +0.99 %).
     Before the slivers of the cylinder's Delaunay mesh were merged (session 5) the copper foot
-    was −3.4 % here but −9.3 % at h = 0.8 mm, and −20 % before the volumetric averaging."""
+    was −20 % here (−3.4 % with half the volume change averaged over the nodes, but −9.3 % so
+    at h = 0.8 mm)."""
     case = load_case(EXAMPLES / example, [f"discretization.h={FULL_H}", "output.vtk=false"])
     end = case.time.end
     threads = numba.get_num_threads()
