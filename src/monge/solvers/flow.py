@@ -573,10 +573,9 @@ def _uniform_stress_correction(model: Model, state: State, Vs: np.ndarray) -> np
     confine the pressure and break momentum conservation anyway: without walls the forces
     stay the exact, momentum-conserving ones. ``discretization.stress_correction``: "walls"
     (default) near the walls only (three spacings), which keeps a confined gas at rest at
-    rest; "interior"
-    at every interior node, which also keeps a perturbed confined gas stable over long runs
-    but, no longer the exact gradient of the discrete energy, costs shock accuracy (Sod L2(v)
-    0.027 → 0.040); "none"."""
+    rest; "interior" at every interior node, which also keeps a perturbed confined gas stable
+    over long runs but, no longer the exact gradient of the discrete energy, costs shock
+    accuracy (Sod L2(v) 0.027 → 0.040); "none"."""
     sf = state.sf
     d = model.dim
     corr = np.zeros((sf.n_nodes, d))
