@@ -14,6 +14,7 @@ at h = 1 mm (about 2 min per rod), and at any h by ``python benchmarks/bench_tay
   (DynELA; Abaqus/Explicit 26.56 mm, 11.16 mm; O. Pantalé, DynELA v4 documentation).
 """
 
+from contextlib import contextmanager
 from pathlib import Path
 
 import numba
@@ -49,14 +50,20 @@ def early_impact(request):
     case = load_case(EXAMPLES / "taylor_anvil.toml",
                      [f"discretization.h={H}", f"time.end={T_END}", "output.vtk=false",
                       f"discretization.volumetric_averaging={request.param}"])
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)  # as the driver runs small clouds: faster on a shared machine
-    try:
+    with _one_thread():
         model, state = flow.init(case)
-        out = _run_early(model, state)
+        return _run_early(model, state)
+
+
+@contextmanager
+def _one_thread():
+    """One numba thread, as the driver runs small clouds: faster on a shared machine."""
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
     finally:
         numba.set_num_threads(threads)
-    return out
 
 
 def _run_early(model, state):
@@ -168,16 +175,12 @@ def test_the_final_shape_meets_the_issue_targets(example, reference):
     at h = 0.8 mm)."""
     case = load_case(EXAMPLES / example, [f"discretization.h={FULL_H}", "output.vtk=false"])
     end = case.time.end
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
+    with _one_thread():
         model, state = flow.init(case)
         mass0 = state.mass.sum()
         K0 = 0.5 * mass0 * reference["velocity"] ** 2
         while state.t < end:
             state = flow.step(model, state, min(flow.stable_dt(model, state), end - state.t))
-    finally:
-        numba.set_num_threads(threads)
     m = taylor.measure(state.nodes, layer=0.25 * FULL_H)
     e = taylor.errors(m, reference)
     assert abs(e["length_error"]) < 0.02, (m, e)

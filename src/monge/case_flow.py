@@ -82,7 +82,7 @@ class FlowDiscretization:
     transfer: str = "auto"  # nodal for solid bodies only, else apic (see resolved_transfer)
     stabilization: float = 0.0
     adapt_h: bool = False
-    volumetric_averaging: float | None = None  # β; None: by material (volumetric_averaging)
+    volumetric_averaging: float | None = None  # β; None: 0 (see volumetric_averaging)
 
 
 @dataclass(frozen=True)
@@ -320,27 +320,20 @@ def resolved_transfer(case: FlowCase) -> str:
     return "nodal" if solid else "apic"
 
 
-# β of the volumetric averaging of plastic bodies when ``volumetric_averaging`` is not given.
-# 0.5 in session 4; 0 since session 5: on clouds without slivers the Taylor rods show no
-# locking at β = 0 (copper foot −0.8, +0.07, −0.3 % at h = 1, 0.8, 0.6 mm), and the averaging
-# enlarges the foot more as h falls (+2.5, +3.0, +4.7 % at β = 0.5; docs/solids.md).
-PLASTIC_AVERAGING = 0.0
-
-
 def volumetric_averaging(case: FlowCase) -> list[float]:
     """Per body, the fraction β of its volumetric strain and pressure averaged over the nodes
-    (``[discretization] volumetric_averaging``; by default ``PLASTIC_AVERAGING`` for bodies
-    of plastic materials and 0 for the others). Nearly incompressible flow at one material
-    point per tetrahedron, about five points per node, can lock: each point's det F = 1 is a
-    constraint, and there are more of them than the nodes have degrees of freedom (Bonet &
-    Burton, Commun. Numer. Meth. Eng. 14 (1998) 437); a ν = 0.49 elastic beam does (+8.6 %
-    at β = 0, −3.1 % at β = 1). Elastic bodies keep β = 0 by default: averaging softens
-    bending (the volumetric strain of a bent beam changes sign across it)."""
+    (``[discretization] volumetric_averaging``; 0 by default). Nearly incompressible flow at
+    one material point per tetrahedron, about five points per node, can lock: each point's
+    det F = 1 is a constraint, and there are more of them than the nodes have degrees of
+    freedom (Bonet & Burton, Commun. Numer. Meth. Eng. 14 (1998) 437); a ν = 0.49 elastic
+    beam does (+8.6 % at β = 0, −3.1 % at β = 1). Averaging softens bending (the volumetric
+    strain of a bent beam changes sign across it). Plastic bodies defaulted to β = 0.5 in
+    session 4; since session 5 they do not: on clouds without slivers the Taylor rods show no
+    locking at β = 0 (copper foot −0.8, +0.07, −0.3 % at h = 1, 0.8, 0.6 mm), and the
+    averaging enlarges the foot more as h falls (+2.5, +3.0, +4.7 % at β = 0.5;
+    docs/solids.md)."""
     beta = case.discretization.volumetric_averaging
-    if beta is not None:
-        return [beta] * len(case.bodies)
-    return [PLASTIC_AVERAGING if _carries(b.material, "plastic_strain") else 0.0
-            for b in case.bodies]
+    return [0.0 if beta is None else beta] * len(case.bodies)
 
 
 def _geometry_view(t: Table) -> Table:
