@@ -68,6 +68,11 @@ Case keys (every invalid key is a CaseError naming it, exit code 2)::
                  (the kernel split into harmonic potentials beyond 25 a, solid
                  harmonics), tolerance = 1e-6 (relative error of the far field, in (0, 1))
     [solver]     method = "L-BFGS-B" | "trust-constr", rtol = 1e-6, max_iter = 2000
+    [sink]       radius, center = [0, 0, 0] (optional; no sink without it): a sphere that
+                 absorbs the dislocations leaving it, a grain boundary or surface as a
+                 perfect sink without image stresses: a line (cycle, or cluster of the
+                 measure) without pins that lies wholly outside it is removed, its content
+                 (zero to round-off for a closed loop) given to the nearest line
     [time]       end (0: compute the energy only), dt (required when end > 0)
 
 Example:
@@ -113,6 +118,7 @@ __all__ = [
     "DislocationTime",
     "InteractionsSpec",
     "LoopSpec",
+    "SinkSpec",
     "SolverSpec",
     "TransportSpec",
     "bcc_110_systems",
@@ -218,6 +224,15 @@ class SolverSpec:
 
 
 @dataclass(frozen=True)
+class SinkSpec:
+    """``[sink]``: a sphere that absorbs the loops that leave it (docs/dislocations.md
+    "Sink")."""
+
+    radius: float
+    center: tuple = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
 class DislocationTime:
     """``[time]``: ``end`` (0: the energy only) and ``dt`` (required when end > 0)."""
 
@@ -241,6 +256,7 @@ class DislocationCase:
     time: DislocationTime
     output: OutputSpec
     interactions: InteractionsSpec = InteractionsSpec()
+    sink: SinkSpec | None = None
     data: dict = field(default_factory=dict, compare=False, repr=False)
 
 
@@ -482,6 +498,27 @@ def _parse_interactions(t: Table) -> InteractionsSpec:
     return spec
 
 
+def _parse_sink(raw, loops: tuple) -> SinkSpec | None:
+    if raw is None:
+        return None
+    t = Table(raw, "sink")
+    radius = t.number("radius", gt=0)
+    center = t.vector("center", 3, [0.0, 0.0, 0.0])
+    t.finish()
+    check_magnitude("sink", center, radius)
+    for i, spec in enumerate(loops):
+        # a loop's reach about its centre: a circle's radius, a source's or rectangle's half
+        # diagonal (a bound: what starts outside would be absorbed at the first step)
+        reach = (spec.radius if spec.radius is not None
+                 else math.hypot(spec.length, spec.arm_length))
+        gap = float(np.linalg.norm(np.subtract(spec.center, center))) - reach
+        if gap > radius and not spec.pinned and spec.kind != "frank-read":
+            raise CaseError("sink.radius", f"{radius:g} leaves loops.{i} wholly outside the "
+                            f"sink (its nearest point is {gap:.4g} from sink.center): it would "
+                            "be absorbed at the first step")
+    return SinkSpec(radius, center)
+
+
 def _parse_time(t: Table) -> DislocationTime:
     end = t.number("end", ge=0)
     dt = t.number("dt", None, gt=0)
@@ -530,9 +567,10 @@ def parse(data: dict, stem: str) -> DislocationCase:
                                              required=False))
     solver = _parse_solver(Table(top.get("solver", None), "solver", required=False))
     time = _parse_time(Table(top.get("time", None), "time"))
+    sink = _parse_sink(top.get("sink", None), loops)
     if time.end > 0:  # end = 0 computes the energy only: nothing is remeshed
         _check_collapse(loops, tr)
     output = parse_output(top)
     top.finish()
     return DislocationCase(name, problem, dim, mat, loops, stress, crystal, tr, solver, time,
-                           output, interactions, data)
+                           output, interactions, sink, data)

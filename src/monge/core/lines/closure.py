@@ -243,7 +243,8 @@ def least_change(C, r, W0, omega):
     # system is singular (four null directions per closed class) but consistent, and only
     # omega C^T z matters
     dg = K.diagonal()
-    S = sp.diags(1.0 / np.sqrt(dg + 1e-30 * max(float(dg.max()), 1e-300)))
+    # (the floor keeps an all-zero K, every node pinned, finite: its z is zero)
+    S = sp.diags(1.0 / np.sqrt(dg + max(1e-30 * float(dg.max()), np.finfo(float).tiny)))
     lu = spla.splu((S @ K @ S + sp.identity(K.shape[0]) * 1e-12).tocsc())
     z = np.zeros(K.shape[0])
     W, best = W0, float(np.abs(res0).max())

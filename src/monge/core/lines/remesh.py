@@ -9,7 +9,9 @@ the same line (same multiplicity, same sense) into one at their length-weighted 
 carrying xi_a + xi_c.  Both conserve sum_a b_a (x) xi_a, and a split also conserves the
 slipped-area moment sum_a xi_a x x_a (hence, for dislocations, the work of a uniform stress).
 A line that has shrunk below four monopoles or ``collapse_length`` (a collapsed loop) is
-removed; its content is reported.
+removed; its content (zero for a closed loop, up to the truncation of its transport) goes to
+the nearest monopole of its Burgers vector left, so that sum b (x) xi stays exact; only where
+there is none is it lost, and reported.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from monge.core.lines.order import line_order
 from monge.core.lines.stencil import multiplicity_classes, unit_rows
 from monge.core.neighbors import range_search
 
-__all__ = ["RemeshStats", "remesh"]
+__all__ = ["RemeshStats", "drop_lines", "remesh"]
 
 MAX_SPLIT_ROUNDS = 20  # a monopole longer than 2^20 max_spacing is not split to the end
 
@@ -147,23 +149,53 @@ def _merge_short(x, xi, arrays, min_spacing, max_spacing):
 
 def _remove_collapsed(x, xi, arrays, collapse_length):
     """Remove the lines left with fewer than four monopoles, or free ones shorter than
-    ``collapse_length`` in all; the number removed and |sum b (x) xi| of what went."""
-    removed = 0
-    content = 0.0
+    ``collapse_length`` in all (:func:`drop_lines`: their content goes to the nearest line);
+    the number removed and |sum b (x) xi| of what was lost."""
     labels, inverse, counts = np.unique(arrays["_line"], return_inverse=True,
                                         return_counts=True)
-    total = np.bincount(inverse.reshape(-1), weights=np.linalg.norm(xi, axis=1),
-                        minlength=labels.size)
-    pin = np.bincount(inverse.reshape(-1), weights=arrays["_pin"].astype(float),
-                      minlength=labels.size)
-    gone = labels[(counts < 4) | ((total < collapse_length) & (pin == 0))]
-    if gone.size:
-        dead = np.isin(arrays["_line"], gone)
-        removed = int(dead.sum())
-        content = float(np.linalg.norm(np.einsum("ai,aj->ij", arrays["_b"][dead], xi[dead])))
-        x, xi = x[~dead], xi[~dead]
-        arrays = {k: v[~dead] for k, v in arrays.items()}
-    return x, xi, arrays, removed, content
+    inverse = inverse.reshape(-1)
+    total = np.bincount(inverse, weights=np.linalg.norm(xi, axis=1), minlength=labels.size)
+    pin = np.bincount(inverse, weights=arrays["_pin"].astype(float), minlength=labels.size)
+    gone = (counts < 4) | ((total < collapse_length) & (pin == 0))
+    if not np.any(gone):
+        return x, xi, arrays, 0, 0.0
+    b = arrays.pop("_b")
+    x, b, xi, arrays, removed, lost = drop_lines(x, b, xi, arrays, inverse, gone[inverse])
+    arrays["_b"] = b
+    return x, xi, arrays, removed, lost
+
+
+def drop_lines(x, b, xi, arrays, lab, dead):
+    """Remove the monopoles ``dead``, whole lines (groups of the labels ``lab``), with the
+    per-monopole ``arrays``; (x, b, xi, arrays, removed, |content lost|).
+
+    What a group carries, its sum xi (zero for a closed loop up to the truncation of its
+    transport), goes to the surviving monopole of its Burgers vector nearest to *that*
+    group, so that the content stays exact; only where there is none is it lost (reported).
+    Pooling the removed clusters of a Burgers vector and giving their sum to the survivor
+    nearest to the centre of all of them put two pieces torn off next to the two pins of a
+    Frank-Read source (1.3 a of line) on its apex, 17 a from either, which then glided at
+    3.4 M tau b (benchmarks/bench_frank_read_activation.py, 1.06 tau_HL, step 33)."""
+    if not np.any(dead):
+        return x, b, xi, arrays, 0, 0.0
+    alive = ~dead
+    cls, _ = multiplicity_classes(b)
+    xi = xi.copy()
+    lost = np.zeros((3, 3))
+    for k in np.unique(lab[dead]):
+        piece = lab == k
+        first = int(np.flatnonzero(piece)[0])
+        rest = np.flatnonzero(alive & (cls == cls[first]))
+        total = xi[piece].sum(axis=0)
+        if rest.size:
+            centre = x[piece].mean(axis=0)
+            r = rest[np.argmin(np.linalg.norm(x[rest] - centre, axis=1))]
+            xi[r] = xi[r] + total
+        else:
+            lost += np.outer(b[first], total)
+    kept = {k: np.asarray(v)[alive] for k, v in arrays.items()}
+    return (x[alive], b[alive], xi[alive], kept, int(dead.sum()),
+            float(np.linalg.norm(lost)))
 
 
 def remesh(

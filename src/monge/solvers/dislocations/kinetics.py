@@ -161,6 +161,8 @@ def minimise_step(model: Model, st: State, normals: np.ndarray, dt: float):
     first guess is the explicit (forward Euler) step (docs/theory.md §6.8).
     """
     nodes = st.stencil.nodes
+    if np.all(st.pinned[nodes]):  # nothing can move (the free lines have left: a sink)
+        return np.zeros((nodes.shape[0], 3)), StepInfo(0, 0.0, 0.0)
     drag = nodal_drag(model, st.stencil, st.xi, dt)
     P = glide_basis(model, st.xi[nodes], normals[nodes], st.pinned[nodes])
     k = P.shape[2]

@@ -55,6 +55,7 @@ from scipy.sparse.csgraph import connected_components
 
 from monge.core.lines import multiplicity_classes
 from monge.core.lines.closure import junction_groups
+from monge.core.lines.remesh import drop_lines
 from monge.core.neighbors import range_search
 
 __all__ = [
@@ -63,6 +64,7 @@ __all__ = [
     "canonical",
     "clusters",
     "merge_short",
+    "outside_sphere",
     "remesh_measure",
     "reconnect",
     "remove_collapsed",
@@ -450,33 +452,19 @@ def remove_collapsed(x, b, xi, arrays, collapse_length, reach, labels=None):
     pins = np.bincount(lab, weights=held.astype(float))
     gone = ((total < collapse_length) | (count < 4)) & (pins == 0)
     gone &= ~_junction_pieces(lab, b, xi, total)
-    dead = gone[lab]
-    if not np.any(dead):
-        return x, b, xi, arrays, 0, 0.0
-    alive = ~dead
-    # what a cluster carries, its sum xi (zero for a closed loop up to the truncation of its
-    # transport), goes to the surviving monopole of its Burgers vector nearest to *that*
-    # cluster, so that the content stays exact; only where there is none is it lost (reported).
-    # Pooling the removed clusters of a Burgers vector and giving their sum to the survivor
-    # nearest to the centre of all of them put two pieces torn off next to the two pins of a
-    # Frank-Read source (1.3 a of line) on its apex, 17 a from either, which then glided at
-    # 3.4 M tau b (benchmarks/bench_frank_read_activation.py, 1.06 tau_HL, step 33).
-    cls, _ = multiplicity_classes(b)
-    xi = xi.copy()
-    lost = np.zeros((3, 3))
-    for k in np.unique(lab[dead]):
-        piece = lab == k
-        first = int(np.flatnonzero(piece)[0])
-        rest = np.flatnonzero(alive & (cls == cls[first]))
-        total = xi[piece].sum(axis=0)
-        if rest.size:
-            centre = x[piece].mean(axis=0)
-            r = rest[np.argmin(np.linalg.norm(x[rest] - centre, axis=1))]
-            xi[r] = xi[r] + total
-        else:
-            lost += np.outer(b[first], total)
-    return (x[alive], b[alive], xi[alive], _take(arrays, alive), int(dead.sum()),
-            float(np.linalg.norm(lost)))
+    return drop_lines(x, b, xi, arrays, lab, gone[lab])
+
+
+def outside_sphere(x, lab, held, center, radius) -> np.ndarray:
+    """Per monopole: its group of ``lab`` holds no monopole of ``held`` and lies wholly
+    outside the sphere of ``radius`` about ``center`` (the loops a sink absorbs)."""
+    if x.shape[0] == 0:
+        return np.zeros(0, bool)
+    lab = np.asarray(lab, np.int64)
+    inside = np.linalg.norm(x - np.asarray(center, float), axis=1) <= radius
+    n = int(lab.max()) + 1
+    keep = np.bincount(lab, weights=(inside | held).astype(float), minlength=n) > 0
+    return ~keep[lab]
 
 
 def _absorb_tiny(x, b, xi, arrays, tiny):

@@ -49,6 +49,9 @@ class Totals:
     respace_energy_change: float = 0.0  # the largest relative energy jump at a re-spacing
     annihilations: int = 0  # pairs of opposite monopoles reconnected (transport.reconnect)
     junctions: int = 0  # line-free: junction monopoles formed (Frank's rule)
+    absorbed: int = 0  # loops absorbed by the sink ([sink])
+    absorbed_monopoles: int = 0  # their monopoles
+    absorbed_work: float = 0.0  # the applied work W of the absorbed loops when they went
 
     def add(self, **counts) -> Totals:
         """These totals with ``counts`` added."""

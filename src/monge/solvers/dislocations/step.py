@@ -27,16 +27,18 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from monge.core.lines import cycles, line_order, push_forward, remesh, respace
+from monge.core.lines.remesh import drop_lines
 from monge.errors import NumericalError
 from monge.solvers.dislocations import measure
-from monge.solvers.dislocations.energies import configuration_energy
+from monge.solvers.dislocations.energies import applied_work, configuration_energy
 from monge.solvers.dislocations.glide import glide_normals
 from monge.solvers.dislocations.kinetics import minimise_step
 from monge.solvers.dislocations.measure import remesh_measure
 from monge.solvers.dislocations.model import EnergyRecord, Model, State, interacting
 from monge.solvers.dislocations.transport import transport_nodes, transport_stencil
 
-__all__ = ["MAX_CUTS", "Increment", "increment", "remesh_lines", "retransport", "step"]
+__all__ = ["MAX_CUTS", "Increment", "absorb", "increment", "remesh_lines", "retransport",
+           "step"]
 
 MAX_CUTS = 16  # cuts of one step into substeps before it is a NumericalError
 # Accepted substeps of one step before it is a NumericalError: a dt far above what the
@@ -129,6 +131,19 @@ def _off_pins(st: State, tr, check) -> np.ndarray:
     return keep
 
 
+def _carried(st: State) -> dict:
+    """The per-monopole arrays that remeshing carries along with (x, b, xi)."""
+    return {"normals": st.normals, "pinned": st.pinned, "line": st.line,
+            "velocity": st.velocity, "node": st.node, "inert": st.inert}
+
+
+def _with(st: State, x, b, xi, arrays: dict, totals) -> State:
+    """``st`` with new monopoles (and their carried arrays) and totals."""
+    return replace(st, x=x, b=b, xi=xi, normals=arrays["normals"], pinned=arrays["pinned"],
+                   line=arrays["line"], velocity=arrays["velocity"], node=arrays["node"],
+                   inert=arrays["inert"], totals=totals)
+
+
 def _respace(model: Model, st: State, x, b, xi, arrays):
     """Re-space the stretched lines along their curves (docs/theory.md §6.9) and record the
     energy jump of the re-discretisation, relative to the energy."""
@@ -152,8 +167,7 @@ def remesh_lines(model: Model, st: State) -> State:
     if tr.scheme == "line-free":
         return _remesh_measure(model, st)
     x, b, xi = st.x, st.b, st.xi
-    arrays = {"normals": st.normals, "pinned": st.pinned, "line": st.line,
-              "velocity": st.velocity, "node": st.node, "inert": st.inert}
+    arrays = _carried(st)
     respaced = 0
     totals = st.totals
     if tr.respace:
@@ -175,9 +189,7 @@ def remesh_lines(model: Model, st: State) -> State:
     totals = totals.add(splits=stats.splits, merges=stats.merges,
                         removed=stats.removed + debris,
                         removed_content=stats.removed_content + lost, annihilations=annihilated)
-    return replace(st, x=x, b=b, xi=xi, normals=arrays["normals"], pinned=arrays["pinned"],
-                   line=arrays["line"], velocity=arrays["velocity"], node=arrays["node"],
-                   inert=arrays["inert"], totals=totals)
+    return _with(st, x, b, xi, arrays, totals)
 
 
 def _remove_debris(x, b, xi, arrays, tr):
@@ -186,6 +198,14 @@ def _remove_debris(x, b, xi, arrays, tr):
     monopoles or shorter than the collapse length, and single monopoles linked to nothing)
     are removed, their content given to the nearest monopole of their Burgers vector, so
     that it stays exact (:func:`monge.solvers.dislocations.measure.remove_collapsed`)."""
+    labels = _line_labels(x, b, xi, arrays)
+    return measure.remove_collapsed(x, b, xi, arrays, 2 * math.pi * tr.collapse_radius,
+                                    2.0 * tr.max_spacing, labels=labels)
+
+
+def _line_labels(x, b, xi, arrays) -> np.ndarray:
+    """The lines of the line-based scheme as labels: one per cycle of the recovered order and
+    one per single monopole linked to nothing, -1 on the rest (open pieces)."""
     succ = line_order(x, xi, b, arrays["line"], arrays["pinned"])
     found, _ = cycles(succ)
     labels = np.full(x.shape[0], -1, np.int64)
@@ -195,16 +215,47 @@ def _remove_debris(x, b, xi, arrays, tr):
     pred[succ[succ >= 0]] = True
     alone = np.flatnonzero((succ < 0) & ~pred)
     labels[alone] = len(found) + np.arange(alone.size)
-    return measure.remove_collapsed(x, b, xi, arrays, 2 * math.pi * tr.collapse_radius,
-                                    2.0 * tr.max_spacing, labels=labels)
+    return labels
+
+
+def absorb(model: Model, st: State) -> State:
+    """The loops that the sink (``[sink]``) absorbs: every line (a cycle of the line-based
+    scheme, a cluster of the measure in the line-free one) without pins that lies wholly
+    outside the sink's sphere is removed, its residual content (zero for a closed loop up to
+    round-off) given to the nearest line of its Burgers vector so that the content stays
+    exact; the applied work it had done is kept in ``absorbed_work``
+    (docs/dislocations.md "Sink")."""
+    sink = model.case.sink
+    if sink is None or st.x.shape[0] == 0:
+        return st
+    centre = np.asarray(sink.center, float)
+    if not np.any(np.linalg.norm(st.x - centre, axis=1) > sink.radius):
+        return st
+    arrays = _carried(st)
+    tr = model.case.transport
+    if tr.scheme == "line-free":
+        lab = measure.clusters(st.x, st.b, 2.0 * tr.max_spacing)
+        held = st.pinned
+    else:
+        lab = _line_labels(st.x, st.b, st.xi, arrays)
+        held = st.pinned | (lab < 0)
+        lab = np.where(lab < 0, lab.max() + 1, lab)
+    dead = measure.outside_sphere(st.x, lab, held, centre, sink.radius)
+    if not np.any(dead):
+        return st
+    work = applied_work(st.x[dead], st.b[dead], st.xi[dead], model.sigma)
+    loops = int(np.unique(lab[dead]).size)
+    x, b, xi, arrays, removed, lost = drop_lines(st.x, st.b, st.xi, arrays, lab, dead)
+    totals = st.totals.add(absorbed=loops, absorbed_monopoles=removed, removed_content=lost,
+                           absorbed_work=work)
+    return _with(st, x, b, xi, arrays, totals)
 
 
 def _remesh_measure(model: Model, st: State) -> State:
     """The line-free remeshing: reconnection (annihilation), junctions, splits, merges and
     removal of collapsed clusters on the measure (:mod:`monge.solvers.dislocations.measure`)."""
     tr = model.case.transport
-    arrays = {"normals": st.normals, "pinned": st.pinned, "line": st.line,
-              "velocity": st.velocity, "node": st.node, "inert": st.inert}
+    arrays = _carried(st)
     x0 = st.x
     if measure.RESYNC > 0.0:
         x0 = measure.resync_positions(st.x, st.b, st.xi, st.pinned, 2.5 * tr.max_spacing,
@@ -218,9 +269,7 @@ def _remesh_measure(model: Model, st: State) -> State:
     totals = st.totals.add(splits=stats.splits, merges=stats.merges, removed=stats.removed,
                            removed_content=stats.removed_content,
                            annihilations=stats.annihilations, junctions=stats.junctions)
-    return replace(st, x=x, b=b, xi=xi, normals=arrays["normals"], pinned=arrays["pinned"],
-                   line=arrays["line"], velocity=arrays["velocity"], node=arrays["node"],
-                   inert=arrays["inert"], totals=totals)
+    return _with(st, x, b, xi, arrays, totals)
 
 
 def retransport(model: Model, st: State) -> State:
@@ -240,7 +289,7 @@ def _accept(model: Model, st: State, inc: Increment, h: float, substep: bool) ->
                            substeps=int(substep))
     st = replace(st, x=inc.x, xi=inc.xi, normals=inc.normals, velocity=(inc.x - st.x) / h,
                  totals=totals)
-    return retransport(model, remesh_lines(model, st))
+    return retransport(model, absorb(model, remesh_lines(model, st)))
 
 
 def _too_many_cuts(state: State, tr, h: float, dt: float) -> NumericalError:
