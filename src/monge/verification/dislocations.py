@@ -34,7 +34,7 @@ import math
 import numpy as np
 from scipy.integrate import quad
 
-from monge.core.lines import unit
+from monge.core.lines import cycles, line_order, unit
 from monge.solvers.dislocations.elasticity import ElasticParams
 from monge.verification.base import no_errors, no_reference
 
@@ -46,6 +46,7 @@ __all__ = [
     "loop_energy_quadrature",
     "loop_self_force_reference",
     "metrics",
+    "source_sagitta",
     "straight_edge_stress",
     "straight_screw_stress",
 ]
@@ -71,6 +72,28 @@ def content_roundoff(b: np.ndarray, xi: np.ndarray) -> float:
 
 
 
+
+
+def source_sagitta(x, xi, b, line, pinned, pins) -> float:
+    """How far a Frank-Read source has bowed out: the largest distance of the free monopoles
+    of its line (the recovered cycles that hold a pinned monopole) from the chord through its
+    two pins ``pins`` (2, 3); 0 where no such line is found.  An emission shows as a drop of
+    the sagitta from several L to below L at the step where the loop pinches off.
+
+    >>> from monge.core.lines import straight_chain
+    >>> x, b, xi = straight_chain([0, 0, 0], [0, 1.0, 0], 4.0, [0, 1.0, 0], 8)
+    >>> source_sagitta(x, xi, b, np.zeros(8, int), np.zeros(8, bool), [[0, -2, 0], [0, 2, 0]])
+    0.0
+    """
+    pins = np.asarray(pins, float)
+    found, _ = cycles(line_order(x, xi, b, line, pinned))
+    held = [c for c in found if pinned[c].any() and (~pinned[c]).any()]
+    if not held:
+        return 0.0
+    free = np.concatenate([c[~pinned[c]] for c in held])
+    d = unit(pins[1] - pins[0])
+    r = x[free] - pins[0]
+    return float(np.linalg.norm(r - np.outer(r @ d, d), axis=1).max())
 
 
 def _loop_split(burgers, normal) -> tuple[float, float]:

@@ -183,3 +183,34 @@ def test_the_emission_example_detaches_its_first_loop(tmp_path):
     n, u = f["monopoles"], np.finfo(float).eps / 2
     assert f["burgers_content_drift"] <= (1 + s["steps"]) * n * u / (1 - n * u) * f["line_length"]
     assert f["closedness_residual"] < 1e-12
+
+
+@pytest.mark.long
+def test_the_emission_example_emits_loops_at_a_steady_period():
+    """examples/frank_read_emission.toml as shipped: the source emits at least three loops,
+    and the time between emissions is steady to 10 % (issue 18).  The sink 4 L from the
+    source absorbs each emitted loop before the next one pinches off, so every emission after
+    the first starts from the same state: the re-formed source with one emitted loop round it
+    (docs/dislocations.md "Repeated emission").  An emission is the step where the source's
+    sagitta drops from beyond 2 L to below L.  Every step: the content within the gamma_n
+    bound per step, the weak closedness at round-off, no content lost."""
+    case = load_case("examples/frank_read_emission.toml")
+    spec = case.loops[0]
+    L = spec.length
+    pins = np.array(spec.center) + np.outer([-0.5, 0.5], np.array(spec.direction) * L)
+    model, st = dd.init(case)
+    emissions, h_prev = [], 0.0
+    while st.t < case.time.end - 1e-9:
+        st = dd.step(model, st, case.time.dt)
+        d = dd.diagnostics(model, st)
+        assert d["burgers_content_drift"] <= (st.step + 1) * content_roundoff(st.b, st.xi)
+        assert d["closedness_residual"] < 1e-12
+        assert d["removed_content"] == 0.0
+        h = vd.source_sagitta(st.x, st.xi, st.b, st.line, st.pinned, pins)
+        if h_prev > 2 * L and h < L:
+            emissions.append(st.t)
+        h_prev = h
+    assert len(emissions) >= 3, emissions
+    period = np.diff(emissions)
+    assert np.ptp(period[1:] if period.size > 2 else period) <= 0.1 * period.max(), emissions
+    assert st.totals.absorbed >= len(emissions) - 1

@@ -42,6 +42,7 @@ from monge.core.lines.respace import respace
 from monge.core.lines.stencil import (
     SHAPES,
     LineStencil,
+    NodelessMonopole,
     closedness_residual,
     line_spacing,
     line_stencil,
@@ -53,6 +54,7 @@ from monge.core.lines.stencil import (
 __all__ = [
     "SHAPES",
     "LineStencil",
+    "NodelessMonopole",
     "RemeshStats",
     "circular_loop",
     "closedness_residual",

@@ -180,12 +180,19 @@ def drop_lines(x, b, xi, arrays, lab, dead):
         return x, b, xi, arrays, 0, 0.0
     alive = ~dead
     cls, _ = multiplicity_classes(b)
+    held = np.asarray(arrays.get("pinned", arrays.get("_pin", np.zeros(x.shape[0], bool))),
+                      bool)
     xi = xi.copy()
     lost = np.zeros((3, 3))
     for k in np.unique(lab[dead]):
         piece = lab == k
         first = int(np.flatnonzero(piece)[0])
-        rest = np.flatnonzero(alive & (cls == cls[first]))
+        same = alive & (cls == cls[first])
+        # a free monopole takes it where there is one: a pinned one neither moves nor turns
+        # (given the debris next to a Frank-Read source's pin, an inert arm's element grew
+        # past max_spacing, was split into two tilted halves, and the line order then ran
+        # from the arm through a chain of short pieces round the pin)
+        rest = np.flatnonzero(same & ~held) if np.any(same & ~held) else np.flatnonzero(same)
         total = xi[piece].sum(axis=0)
         if rest.size:
             centre = x[piece].mean(axis=0)

@@ -71,6 +71,7 @@ from monge.errors import NumericalError
 __all__ = [
     "SHAPES",
     "LineStencil",
+    "NodelessMonopole",
     "closedness_residual",
     "line_spacing",
     "line_stencil",
@@ -85,6 +86,16 @@ _CONE_WIDE = (0.25, 0.0)  # the cones of a row whose offsets in _CONE do not spa
 # line element (_unspanned), tried in turn
 SENSE = -0.3  # ... and its line element is within ~107 degrees of the row's (so that a line
 # turning a right-angled corner stays connected, and the other side of a loop does not enter)
+
+
+class NodelessMonopole(NumericalError):
+    """A monopole with no transport node of its line within its support (``index``): its
+    line shape functions do not exist."""
+
+    def __init__(self, index: int, x) -> None:
+        super().__init__(f"monopole {index} at {np.round(x, 6).tolist()} has no transport "
+                         "node within its support")
+        self.index = index
 
 
 @dataclass(frozen=True)
@@ -766,8 +777,7 @@ def line_stencil(
     indptr, rows, cols, d, s = _pattern(x, t, cls, nodes, hv, gamma, tol, fx, mult)
     if np.any(np.diff(indptr) == 0):
         a = int(np.flatnonzero(np.diff(indptr) == 0)[0])
-        raise NumericalError(f"monopole {a} at {x[a].round(6).tolist()} has no transport node "
-                             "within its support")
+        raise NodelessMonopole(a, x[a])
     N, dN, used = _plain_shape_functions(shape, closure, indptr, rows, cols, d, s, hv[cols],
                                          gamma, tol, fx, m)
     ell = float(np.median(length))

@@ -19,7 +19,16 @@ import numpy as np
 from monge.solvers.dislocations.elasticity import stress_at
 from monge.solvers.dislocations.model import Model
 
-__all__ = ["glide_basis", "glide_normals"]
+__all__ = ["PLANE_HOLD", "glide_basis", "glide_normals"]
+
+# A non-screw monopole keeps the glide plane it is on where b x xi lies within this angle
+# (radians) of it.  Near screw character the plane b x xi / |b x xi| amplifies a tilt of xi out
+# of the plane by 1/sin(angle to b); the node then moves along the tilted plane, which tilts
+# xi further: measured on a Frank-Read source's emitted loop (L = 20 a, 1.4 tau_HL), a round-off
+# tilt grew to 7e-6 a out of the glide plane by t = 5 400 and to 0.5 a by t = 5 940, where the
+# screw front left its plane and the step could not be cut small enough.  A real change of
+# plane (cross-slip, a line that is not planar) is far above this.
+PLANE_HOLD = 1e-6
 
 
 def glide_normals(model: Model, x, b, xi, normals,
@@ -35,7 +44,10 @@ def glide_normals(model: Model, x, b, xi, normals,
     s = np.linalg.norm(c, axis=1)
     screw = s < math.sin(math.radians(cr.screw_angle))
     out = normals.copy()
-    out[~screw] = c[~screw] / s[~screw, None]
+    new = c[~screw] / s[~screw, None]
+    hold = np.abs(np.einsum("ai,ai->a", new, normals[~screw])) >= math.cos(PLANE_HOLD)
+    new[hold] = normals[~screw][hold]
+    out[~screw] = new
     switched = 0
     if cr.systems and np.any(screw):
         switched = _cross_slip(model, x, b, xi, bh, np.flatnonzero(screw), out,

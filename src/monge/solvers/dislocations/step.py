@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from monge.core.lines import cycles, line_order, push_forward, remesh, respace
+from monge.core.lines import NodelessMonopole, cycles, line_order, push_forward, remesh, respace
 from monge.core.lines.remesh import drop_lines
 from monge.errors import NumericalError
 from monge.solvers.dislocations import measure
@@ -45,6 +45,7 @@ MAX_CUTS = 16  # cuts of one step into substeps before it is a NumericalError
 # displacement and turn limits allow would otherwise run for hours inside one step, out of
 # reach of --max-steps.
 MAX_SUBSTEPS = 10_000
+MAX_LONE_NODES = 64  # stray monopoles made nodes of their own in one retransport
 
 
 @dataclass(frozen=True)
@@ -276,8 +277,21 @@ def retransport(model: Model, st: State) -> State:
     """New transport nodes along the lines (keeping the previous ones where they fit) and the
     line stencil of the configuration (docs/theory.md §6.4, §6.9)."""
     node = transport_nodes(model, st.x, st.xi, st.line, st.b, st.pinned, st.node)
-    st = replace(st, node=node,
-                 stencil=transport_stencil(model, st.x, st.b, st.xi, node, st.pinned, st.line))
+    for _ in range(MAX_LONE_NODES):
+        try:
+            stencil = transport_stencil(model, st.x, st.b, st.xi, node, st.pinned, st.line)
+            break
+        except NodelessMonopole as exc:
+            # a monopole left alone beyond the support of every node of its line (a stray
+            # one behind the cusp of a loop that a source has just emitted) is its own node
+            if node[exc.index] or exc.index >= node.shape[0]:
+                raise
+            node = node.copy()
+            node[exc.index] = True
+    else:
+        raise NumericalError(f"more than {MAX_LONE_NODES} monopoles with no transport node "
+                             "within their support")
+    st = replace(st, node=node, stencil=stencil)
     if st.stencil.shape != model.case.transport.shape:
         st = replace(st, totals=st.totals.add(stencil_fallbacks=1))
     return st
