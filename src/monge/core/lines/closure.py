@@ -123,7 +123,7 @@ def closure_correction(W0, omega, rows, cols, dl, xi_l, ccls, closed, m, n, sl=N
     # which are always consistent, to round-off.
     zero = [blocks[0]] + (blocks[len(blocks) - ncol:] if ncol else [])
     Cz = sp.vstack(zero).tocsr()
-    W, _ = least_change(Cz, np.zeros(Cz.shape[0]), W, omega)
+    W, _ = least_change(Cz, np.zeros(Cz.shape[0]), W, omega, polish=True)
     best = float(np.abs(r - C @ W).max())
     return W, best
 
@@ -234,9 +234,12 @@ def junction_column_blocks(brows, cols, ccls, sel, n) -> list:
     return out
 
 
-def least_change(C, r, W0, omega):
+def least_change(C, r, W0, omega, polish=False):
     """W = W0 + omega C^T z, the least change of W0 in the norm sum dW_k^2 / omega_k that
-    satisfies C W = r (a consistent, possibly singular system), and the largest violation."""
+    satisfies C W = r (a consistent, possibly singular system), and the largest violation.
+    ``polish``: where the refinement stalls above round-off on a system known to be
+    consistent, finish with LSQR on (C D) y = r - C W, D = diag(sqrt omega), whose minimum-norm
+    solution is the least change (Paige & Saunders, ACM TOMS 8 (1982) 43)."""
     res0 = r - C @ W0
     K = (C @ sp.diags(omega) @ C.T).tocsc()
     # Jacobi-equilibrated, slightly regularised factorisation, then iterative refinement: the
@@ -258,6 +261,16 @@ def least_change(C, r, W0, omega):
         if res >= best:
             break
         z, W, best = z_try, W_try, res
+    if polish and best > 1e-14 * scale:
+        # measured on the column sums of an emitted Frank-Read loop's stencil (18 386
+        # entries): the refinement stalled at 8e-8, LSQR reached 2e-15 in 0.4 s
+        d = np.sqrt(omega)
+        y = spla.lsqr(C @ sp.diags(d), r - C @ W, atol=1e-16, btol=1e-16,
+                      iter_lim=20 * C.shape[0])[0]
+        W_try = W + d * y
+        res = float(np.abs(r - C @ W_try).max())
+        if res < best:
+            W, best = W_try, res
     return W, best
 
 

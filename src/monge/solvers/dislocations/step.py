@@ -96,10 +96,11 @@ def increment(model: Model, st: State, dt: float) -> Increment | float | None:
         return info.max_displacement / (tr.max_step * tr.max_spacing)
     x, xi = push_forward(st.stencil, st.x, st.xi, u)
     check = slice(None)
-    if tr.scheme == "line-free":
+    if tr.scheme == "line-free" or tr.reconnect:
         # the short bridges a reconnection leaves stand across a cusp that opens: they turn
         # and stretch fast, and are merged into the lines at once; the limits apply to the
-        # lines themselves
+        # lines themselves (line-based: a 0.05 a bridge on the cusp of a loop just emitted by
+        # a Frank-Read source cut the step to 1e-4 of dt, 10 000 substeps)
         check = np.linalg.norm(st.xi, axis=1) >= min(tr.min_spacing, tr.capture_radius)
     if _reverses_or_stretches(st.xi[check], xi[check]):
         return None
