@@ -204,6 +204,12 @@ class TransportSpec:
     support: float = 2.5
     reconnect: bool = False
 
+    @property
+    def topology_changes(self) -> bool:
+        """Lines cut and reconnect on the measure (the line-free scheme, or ``reconnect``):
+        the loop labels go stale, and short bridges stand across the cusps."""
+        return self.scheme == "line-free" or self.reconnect
+
 
 @dataclass(frozen=True)
 class InteractionsSpec:

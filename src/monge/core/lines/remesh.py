@@ -160,14 +160,16 @@ def _remove_collapsed(x, xi, arrays, collapse_length):
     if not np.any(gone):
         return x, xi, arrays, 0, 0.0
     b = arrays.pop("_b")
-    x, b, xi, arrays, removed, lost = drop_lines(x, b, xi, arrays, inverse, gone[inverse])
+    x, b, xi, arrays, removed, lost = drop_lines(x, b, xi, arrays, inverse, gone[inverse],
+                                               arrays["_pin"])
     arrays["_b"] = b
     return x, xi, arrays, removed, lost
 
 
-def drop_lines(x, b, xi, arrays, lab, dead):
+def drop_lines(x, b, xi, arrays, lab, dead, held):
     """Remove the monopoles ``dead``, whole lines (groups of the labels ``lab``), with the
-    per-monopole ``arrays``; (x, b, xi, arrays, removed, |content lost|).
+    per-monopole ``arrays``; (x, b, xi, arrays, removed, |content lost|).  ``held``: the
+    pinned monopoles (a mask), which take no content while a free one is left.
 
     What a group carries, its sum xi (zero for a closed loop up to the truncation of its
     transport), goes to the surviving monopole of its Burgers vector nearest to *that*
@@ -180,8 +182,7 @@ def drop_lines(x, b, xi, arrays, lab, dead):
         return x, b, xi, arrays, 0, 0.0
     alive = ~dead
     cls, _ = multiplicity_classes(b)
-    held = np.asarray(arrays.get("pinned", arrays.get("_pin", np.zeros(x.shape[0], bool))),
-                      bool)
+    held = np.asarray(held, bool)
     xi = xi.copy()
     lost = np.zeros((3, 3))
     for k in np.unique(lab[dead]):

@@ -46,7 +46,7 @@ def diagnostics(model: Model, state: State) -> dict:
     lengths = np.linalg.norm(state.xi, axis=1)
     bnorm = float(np.max(np.linalg.norm(state.b, axis=1))) if state.b.size else 1.0
     tr = model.case.transport
-    if (tr.scheme == "line-free" or tr.reconnect) and state.x.shape[0]:
+    if tr.topology_changes and state.x.shape[0]:
         # no loop labels (or labels that a reconnection has made stale: a loop emitted by a
         # source keeps the source's): the lines of the measure, clusters of one Burgers
         # vector whose monopoles lie within 1.5 max_spacing of each other

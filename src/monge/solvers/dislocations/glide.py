@@ -44,10 +44,9 @@ def glide_normals(model: Model, x, b, xi, normals,
     s = np.linalg.norm(c, axis=1)
     screw = s < math.sin(math.radians(cr.screw_angle))
     out = normals.copy()
-    new = c[~screw] / s[~screw, None]
-    hold = np.abs(np.einsum("ai,ai->a", new, normals[~screw])) >= math.cos(PLANE_HOLD)
-    new[hold] = normals[~screw][hold]
-    out[~screw] = new
+    new, old = c[~screw] / s[~screw, None], normals[~screw]
+    hold = np.abs(np.einsum("ai,ai->a", new, old)) >= math.cos(PLANE_HOLD)
+    out[~screw] = np.where(hold[:, None], old, new)
     switched = 0
     if cr.systems and np.any(screw):
         switched = _cross_slip(model, x, b, xi, bh, np.flatnonzero(screw), out,

@@ -63,6 +63,7 @@ __all__ = [
     "MeasureStats",
     "canonical",
     "clusters",
+    "hold_open",
     "merge_short",
     "outside_sphere",
     "remesh_measure",
@@ -439,20 +440,26 @@ def remove_collapsed(x, b, xi, arrays, collapse_length, reach, labels=None):
     stay whatever their group (the lines of the line-based scheme: its cycles)."""
     if x.shape[0] == 0:
         return x, b, xi, arrays, 0, 0.0
-    held = np.asarray(arrays["pinned"], bool)
     if labels is None:
-        lab = clusters(x, b, reach)
+        lab, held = clusters(x, b, reach), np.asarray(arrays["pinned"], bool)
     else:
-        lab = np.asarray(labels, np.int64).copy()
-        held = held | (lab < 0)
-        lab[lab < 0] = lab.max() + 1
+        lab, held = hold_open(labels, arrays["pinned"])
     length = np.linalg.norm(xi, axis=1)
     total = np.bincount(lab, weights=length)
     count = np.bincount(lab)
     pins = np.bincount(lab, weights=held.astype(float))
     gone = ((total < collapse_length) | (count < 4)) & (pins == 0)
     gone &= ~_junction_pieces(lab, b, xi, total)
-    return drop_lines(x, b, xi, arrays, lab, gone[lab])
+    return drop_lines(x, b, xi, arrays, lab, gone[lab], arrays["pinned"])
+
+
+def hold_open(labels, pinned) -> tuple[np.ndarray, np.ndarray]:
+    """Line labels with -1 on the monopoles of no line (open pieces of the line-based scheme)
+    as (labels, held): those monopoles join one group of their own, held like the pinned
+    ones, so that nothing removes them as a whole line."""
+    lab = np.asarray(labels, np.int64)
+    held = np.asarray(pinned, bool) | (lab < 0)
+    return np.where(lab < 0, lab.max(initial=-1) + 1, lab), held
 
 
 def outside_sphere(x, lab, held, center, radius) -> np.ndarray:

@@ -96,7 +96,7 @@ def increment(model: Model, st: State, dt: float) -> Increment | float | None:
         return info.max_displacement / (tr.max_step * tr.max_spacing)
     x, xi = push_forward(st.stencil, st.x, st.xi, u)
     check = slice(None)
-    if tr.scheme == "line-free" or tr.reconnect:
+    if tr.topology_changes:
         # the short bridges a reconnection leaves stand across a cusp that opens: they turn
         # and stretch fast, and are merged into the lines at once; the limits apply to the
         # lines themselves (line-based: a 0.05 a bridge on the cusp of a loop just emitted by
@@ -236,18 +236,16 @@ def absorb(model: Model, st: State) -> State:
     arrays = _carried(st)
     tr = model.case.transport
     if tr.scheme == "line-free":
-        lab = measure.clusters(st.x, st.b, 2.0 * tr.max_spacing)
-        held = st.pinned
+        lab, held = measure.clusters(st.x, st.b, 2.0 * tr.max_spacing), st.pinned
     else:
-        lab = _line_labels(st.x, st.b, st.xi, arrays)
-        held = st.pinned | (lab < 0)
-        lab = np.where(lab < 0, lab.max() + 1, lab)
+        lab, held = measure.hold_open(_line_labels(st.x, st.b, st.xi, arrays), st.pinned)
     dead = measure.outside_sphere(st.x, lab, held, centre, sink.radius)
     if not np.any(dead):
         return st
     work = applied_work(st.x[dead], st.b[dead], st.xi[dead], model.sigma)
     loops = int(np.unique(lab[dead]).size)
-    x, b, xi, arrays, removed, lost = drop_lines(st.x, st.b, st.xi, arrays, lab, dead)
+    x, b, xi, arrays, removed, lost = drop_lines(st.x, st.b, st.xi, arrays, lab, dead,
+                                                   st.pinned)
     totals = st.totals.add(absorbed=loops, absorbed_monopoles=removed, removed_content=lost,
                            absorbed_work=work)
     return _with(st, x, b, xi, arrays, totals)
@@ -285,7 +283,7 @@ def retransport(model: Model, st: State) -> State:
         except NodelessMonopole as exc:
             # a monopole left alone beyond the support of every node of its line (a stray
             # one behind the cusp of a loop that a source has just emitted) is its own node
-            if node[exc.index] or exc.index >= node.shape[0]:
+            if node[exc.index]:
                 raise
             node = node.copy()
             node[exc.index] = True
