@@ -513,8 +513,8 @@ def _parse_sink(raw, loops: tuple) -> SinkSpec | None:
     t.finish()
     check_magnitude("sink", center, radius)
     for i, spec in enumerate(loops):
-        # a loop's reach about its centre: a circle's radius, a source's or rectangle's half
-        # diagonal (a bound: what starts outside would be absorbed at the first step)
+        # a loop's reach about its centre: a circle's radius, a rectangle's diagonal (a bound
+        # on its half diagonal): what starts wholly outside would be absorbed at the first step
         reach = (spec.radius if spec.radius is not None
                  else math.hypot(spec.length, spec.arm_length))
         gap = float(np.linalg.norm(np.subtract(spec.center, center))) - reach
