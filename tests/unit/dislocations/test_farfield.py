@@ -382,3 +382,22 @@ def test_harmonic_exact_when_every_pair_is_near():
     for tol in (0.0, 1.0, -1e-3):
         with pytest.raises(ValueError, match="tolerance"):
             fl.laplace_parameters(tol)
+
+
+@pytest.mark.parametrize("kernel, tol", [("harmonic", 1e-8), ("tree", 1e-10)])
+def test_tolerances_beyond_the_highest_order_close_the_opening_angle(cloud, kernel, tol):
+    # below ~1e-7 (harmonic, degree 20) and ~3e-10 (Cartesian tree, order 14) the order can
+    # grow no more; the opening angle closes instead.  Before, the order was clipped with the
+    # angle kept, and these tolerances were missed (2.1e-8 and 4.3e-10 on this cloud)
+    x, b, xi, e0, gx0, gxi0 = cloud
+    if kernel == "harmonic":
+        prm = fl.laplace_parameters(tol)
+        e, gx, gxi = fl.laplace_energy_and_gradients(x, b, xi, P.c1, P.c2, A, prm)
+        assert prm.order == 20 and prm.theta < 0.5
+    else:
+        prm = ff.parameters(tol)
+        e, gx, gxi = ff.fmm_energy_and_gradients(x, b, xi, P.c1, P.c2, A, prm)
+        assert prm.order == 14 and prm.theta < 0.3
+    assert rms(gx - gx0, gx0) < tol
+    assert rms(gxi - gxi0, gxi0) < tol
+    assert abs(e - e0) < tol * abs(e0)

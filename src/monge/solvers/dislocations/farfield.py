@@ -83,7 +83,8 @@ def parameters(tolerance: float) -> FMMParams:
 
     The truncation error of an order-P expansion at opening angle theta falls like
     theta^(P+1) (Dehnen 2002), and the gradient loses one order.  With theta = 0.3 the order is
-    P = ceil(log(tol) / log(theta)) - 3, clipped to [2, 14]; measured on random loop clouds of
+    P = ceil(log(tol) / log(theta)) - 3, at least 2 (where it would exceed 14, P = 14 and
+    theta = tol^(1/17)); measured on random loop clouds of
     6e3 - 1e5 monopoles (tests/unit/dislocations/test_farfield.py,
     benchmarks/bench_farfield.py) this keeps the rms error of dE/dx below ``tolerance``
     (P = 8 gave 4e-7 - 1e-6 at 1e-6, hence P = 9 there).  Leaves hold at most 128 monopoles,
@@ -95,7 +96,13 @@ def parameters(tolerance: float) -> FMMParams:
     if not (0.0 < tolerance < 1.0):
         raise ValueError(f"far-field tolerance must lie in (0, 1), got {tolerance!r}")
     theta = 0.3
-    order = int(min(14, max(2, math.ceil(math.log(tolerance) / math.log(theta)) - 3)))
+    order = max(2, math.ceil(math.log(tolerance) / math.log(theta)) - 3)
+    if order > 14:
+        # below ~3e-10 the order stays at 14 and the opening angle closes instead, to
+        # theta = tol^(1/17), so that theta^(P+3) = tol as above (clipped at theta = 0.3 the
+        # error stopped falling: 4.3e-10 at 1e-10 on the test cloud)
+        order = 14
+        theta = tolerance ** (1.0 / 17.0)
     return FMMParams(order, theta, 128, 2048)
 
 
@@ -203,6 +210,37 @@ def _morton(x, lo, size):  # pragma: no cover - compiled
         c2 = np.int64((x[i, 2] - lo[2]) * s)
         codes[i] = (_spread(c0) << 2) | (_spread(c1) << 1) | _spread(c2)
     return codes
+
+
+@njit(parallel=True, cache=True)
+def strengths(b, xi):  # pragma: no cover - compiled
+    """The 12 far-field strengths of each monopole: xi_m b_n (row-major m, n) and e = b x xi
+    (one parallel pass; the numpy broadcast and cross took 0.5 s at 1e6 monopoles)."""
+    m = b.shape[0]
+    q = np.empty((m, 12))
+    for i in prange(m):
+        for r in range(3):
+            for c in range(3):
+                q[i, 3 * r + c] = xi[i, r] * b[i, c]
+        q[i, 9] = b[i, 1] * xi[i, 2] - b[i, 2] * xi[i, 1]
+        q[i, 10] = b[i, 2] * xi[i, 0] - b[i, 0] * xi[i, 2]
+        q[i, 11] = b[i, 0] * xi[i, 1] - b[i, 1] * xi[i, 0]
+    return q
+
+
+def unsort(order: np.ndarray, arr: np.ndarray) -> np.ndarray:
+    """``out[order] = arr`` (rows back from Morton order) as one parallel pass."""
+    out = np.empty_like(arr)
+    m = arr.shape[0]
+    _scatter_rows(order, np.ascontiguousarray(arr).reshape(m, -1), out.reshape(m, -1))
+    return out
+
+
+@njit(parallel=True, cache=True)
+def _scatter_rows(order, src, out):  # pragma: no cover - compiled
+    for i in prange(src.shape[0]):
+        for k in range(src.shape[1]):
+            out[order[i], k] = src[i, k]
 
 
 @njit(cache=True)
@@ -774,9 +812,7 @@ class _Expansions:
         loc = np.zeros((nn, n_p, _NSTR))
         if m2l.shape[0]:
             # strengths: xi_m b_n (row-major m, n) and e = b x xi
-            q = np.empty((m, _NSTR))
-            q[:, :9] = (ts[:, :, None] * bs[:, None, :]).reshape(m, 9)
-            q[:, 9:] = np.cross(bs, ts)
+            q = strengths(bs, ts)
             mom = np.zeros((nn, n_p, _NSTR))
             _p2m(start, end, nchild, centre, xs, q, par, n_p, mom)
             for lv in range(int(level.max()) - 1, -1, -1):
@@ -812,9 +848,7 @@ class _Expansions:
                          expansion_bytes=2 * loc.nbytes if m2l.shape[0] else loc.nbytes)
 
     def unsort(self, arr: np.ndarray) -> np.ndarray:
-        out = np.empty_like(arr)
-        out[self.order] = arr
-        return out
+        return unsort(self.order, arr)
 
 
 def fmm_energy_and_gradients(x: np.ndarray, b: np.ndarray, xi: np.ndarray, c1: float, c2: float,

@@ -62,7 +62,9 @@ __all__ = [
 ]
 
 _JIT = dict(cache=True, fastmath=True, error_model="numpy")
+_MAX_ORDER = 20  # highest degree of the expansions (theta closes below ~1e-7)
 _NS = 13  # densities: xi_m b_n (9), e (3), (y - c).e + dipole (1)
+_NM = 10  # densities translated by the M2L: xi_m b_n (9), W (1); e follows (see _m2l)
 _NF = 87  # derived local expansions evaluated per target (see _leaf_expansions)
 
 
@@ -88,7 +90,8 @@ def laplace_parameters(tolerance: float) -> LaplaceParams:
 
     The truncation error at opening angle theta falls like theta^(p+1) (the gradients of the
     fields lose about one order); with theta = 0.5 the degree is
-    p = ceil(log(tol) / log(theta)) - 2, clipped to [3, 20] (18 at 1e-6).  The split error of
+    p = ceil(log(tol) / log(theta)) - 2, at least 3 (18 at 1e-6); where that exceeds 20 the
+    degree stays at 20 and theta = tol^(1/22) (0.433 at 1e-8).  The split error of
     a pair at distance R is (3/8)(a/R)^4 for lap R_a and 1.5 (a/R)^4 for the Hessian, so the
     gap is g = a (0.375 / tol)^(1/4), 25 a at 1e-6 (the far pairs carry a small part of the
     force: with g = 25 a the split adds ~1e-8 to the rms error).  Measured on loop clouds of
@@ -106,7 +109,13 @@ def laplace_parameters(tolerance: float) -> LaplaceParams:
     if not (0.0 < tolerance < 1.0):
         raise ValueError(f"far-field tolerance must lie in (0, 1), got {tolerance!r}")
     theta = 0.5
-    order = int(min(20, max(3, math.ceil(math.log(tolerance) / math.log(theta)) - 2)))
+    order = max(3, math.ceil(math.log(tolerance) / math.log(theta)) - 2)
+    if order > _MAX_ORDER:
+        # below ~1e-7 the degree stops at 20 and the opening angle closes instead, to
+        # theta = tol^(1/22), so that theta^(p+2) = tol as above (before, p was clipped at 20
+        # with theta = 0.5 and 1e-8 gave 4.0e-8 on the 1e5 cloud; with theta = 0.433, 2.9e-9)
+        order = _MAX_ORDER
+        theta = tolerance ** (1.0 / (_MAX_ORDER + 2))
     gap = (0.375 / tolerance) ** 0.25
     return LaplaceParams(order, theta, 512, 4096, gap)
 
@@ -200,11 +209,21 @@ def _derivatives(L, p, dx, dy, dz):  # pragma: no cover - compiled
 @njit(parallel=True, **_JIT)
 def _p2m(start, end, nchild, centre, xs, q, e, a2, p, nh, mom):  # pragma: no cover
     """Multipoles of the leaves: M_nm = sum q conj(R_nm(y - c)); density 12 is
-    (y - c).e conj(R_nm) + (a^2 / 2) e.grad conj(R_nm) (the dipole -(a^2/2) div U)."""
+    (y - c).e conj(R_nm) + (a^2 / 2) e.grad conj(R_nm) (the dipole -(a^2/2) div U).
+
+    The sums run density-major over real and imaginary parts (``Mr[s, h]``), so that the
+    innermost loop is over the harmonics h with a run-time trip count and vectorises; with the
+    13 densities innermost LLVM unrolls them and stays scalar (as in :func:`_m2l`)."""
     for c in prange(start.shape[0]):
         if nchild[c] != 0:
             continue
         R = np.empty(nh, np.complex128)
+        Rr = np.empty(nh)
+        Ri = np.empty(nh)
+        Dr = np.empty(nh)
+        Di = np.empty(nh)
+        Mr = np.zeros((_NS, nh))
+        Mi = np.zeros((_NS, nh))
         for j in range(start[c], end[c]):
             t0 = xs[j, 0] - centre[c, 0]
             t1 = xs[j, 1] - centre[c, 1]
@@ -216,15 +235,27 @@ def _p2m(start, end, nchild, centre, xs, q, e, a2, p, nh, mom):  # pragma: no co
             for n in range(p + 1):
                 for m in range(n + 1):
                     h = n * (n + 1) // 2 + m
-                    cr = R[h].conjugate()
-                    for s in range(12):
-                        mom[c, h, s] += q[j, s] * cr
                     # e.grad conj R_nm = e_z cR_{n-1,m} - (e_x - i e_y)/2 cR_{n-1,m-1}
                     #                    + (e_x + i e_y)/2 cR_{n-1,m+1}
                     dip = (e[j, 2] * _get(R, n - 1, m).conjugate()
                            - em * _get(R, n - 1, m - 1).conjugate()
                            + ep * _get(R, n - 1, m + 1).conjugate())
-                    mom[c, h, 12] += ye * cr + 0.5 * a2 * dip
+                    Dr[h] = 0.5 * a2 * dip.real
+                    Di[h] = 0.5 * a2 * dip.imag
+            for h in range(nh):
+                Rr[h] = R[h].real
+                Ri[h] = -R[h].imag
+            for s in range(12):
+                qs = q[j, s]
+                for h in range(nh):
+                    Mr[s, h] += qs * Rr[h]
+                    Mi[s, h] += qs * Ri[h]
+            for h in range(nh):
+                Mr[12, h] += ye * Rr[h] + Dr[h]
+                Mi[12, h] += ye * Ri[h] + Di[h]
+        for h in range(nh):
+            for s in range(_NS):
+                mom[c, h, s] = complex(Mr[s, h], Mi[s, h])
 
 
 @njit(parallel=True, **_JIT)
@@ -263,7 +294,24 @@ def _m2m(nodes, child0, nchild, centre, p, nh, mom):  # pragma: no cover - compi
 
 
 @njit(parallel=True, **_JIT)
-def _m2l(targets, offsets, srcs, centre, radius, theta, p, nh, mom, loc):  # pragma: no cover
+def _split_moments(mom):  # pragma: no cover - compiled
+    """Real and imaginary parts (node, density, h) of the moments the M2L reads: xi_m b_n
+    (rows 0-8) and W (row 9)."""
+    nn, nh = mom.shape[0], mom.shape[1]
+    mre = np.empty((nn, _NM, nh))
+    mim = np.empty((nn, _NM, nh))
+    for c in prange(nn):
+        for h in range(nh):
+            for s in range(9):
+                mre[c, s, h] = mom[c, h, s].real
+                mim[c, s, h] = mom[c, h, s].imag
+            mre[c, 9, h] = mom[c, h, 12].real
+            mim[c, 9, h] = mom[c, h, 12].imag
+    return mre, mim
+
+
+@njit(parallel=True, **_JIT)
+def _m2l(targets, offsets, srcs, centre, radius, theta, p, nh, mre, mim, loc):  # pragma: no cover
     """L_jk(A) += (-1)^j sum_nm M_nm(B) I_{n+j,m+k}(c_A - c_B), all densities at once.
 
     The expansion is truncated at total degree n + j <= p, so I is needed to degree p only.
@@ -280,6 +328,14 @@ def _m2l(targets, offsets, srcs, centre, radius, theta, p, nh, mom, loc):  # pra
     scalar, and the M2L took 1.8-2.1x the time (docs/performance.md "Session 15").
     A pair at separation ratio rho < theta is truncated at the degree p' with
     rho^(p'+1) <= theta^(p+1), as in :mod:`.farfield`.
+
+    Only 10 of the 13 densities are translated: e = b x xi is the antisymmetric part of
+    xi (x) b (e_0 = q_7 - q_5, e_1 = q_2 - q_6, e_2 = q_3 - q_1 with q_{3m+n} = xi_m b_n), and
+    the M2L is linear in the density, so the local expansions of e are those differences of
+    the xi_m b_n ones (five passes of two densities instead of seven: docs/performance.md
+    "Session 16").  W is translated with the moments of e of B, formed in the same way.  The
+    moments come split and density-major (:func:`_split_moments`): 10/13 of the bytes, read
+    in order, which matters once the expansions outgrow the caches (0.5 GB at 1e6 monopoles).
     """
     lt = math.log(theta)
     for t in prange(targets.shape[0]):
@@ -288,16 +344,16 @@ def _m2l(targets, offsets, srcs, centre, radius, theta, p, nh, mom, loc):  # pra
         Ifl = np.empty((p + 1) * (p + 1), np.complex128)
         Ir = np.empty((p + 1) * (p + 1))
         Ii = np.empty((p + 1) * (p + 1))
-        # density-major moments, one zero row so that the pairs of densities come out even
-        Ma = np.zeros((_NS + 1, nh))
-        Mb = np.zeros((_NS + 1, nh))
+        # density-major moments: rows 0-8 xi_m b_n, row 9 W
+        Ma = np.zeros((_NM, nh))
+        Mb = np.zeros((_NM, nh))
         cr = np.empty(nh)
         ci = np.empty(nh)
         # the m = 0 entries of the B coefficients stay zero (M_n0 is real)
         dr = np.zeros(nh)
         di = np.zeros(nh)
-        lr = np.zeros((nh, _NS))
-        li = np.zeros((nh, _NS))
+        lr = np.zeros((nh, _NM))
+        li = np.zeros((nh, _NM))
         for kk in range(offsets[t], offsets[t + 1]):
             B = srcs[kk]
             d0 = centre[A, 0] - centre[B, 0]
@@ -313,15 +369,18 @@ def _m2l(targets, offsets, srcs, centre, radius, theta, p, nh, mom, loc):  # pra
                 Ir[q] = Ifl[q].real
                 Ii[q] = Ifl[q].imag
             # moments of B, W_B moved to W about c_A: W_A = W_B - d.U
-            for h in range((po + 1) * (po + 2) // 2):
-                for s in range(12):
-                    v = mom[B, h, s]
-                    Ma[s, h] = v.real
-                    Mb[s, h] = v.imag
-                v = mom[B, h, 12] - (d0 * mom[B, h, 9] + d1 * mom[B, h, 10]
-                                     + d2 * mom[B, h, 11])
-                Ma[12, h] = v.real
-                Mb[12, h] = v.imag
+            nq0 = (po + 1) * (po + 2) // 2
+            for s in range(9):
+                for h in range(nq0):
+                    Ma[s, h] = mre[B, s, h]
+                    Mb[s, h] = mim[B, s, h]
+            for h in range(nq0):
+                Ma[9, h] = mre[B, 9, h] - (d0 * (mre[B, 7, h] - mre[B, 5, h])
+                                           + d1 * (mre[B, 2, h] - mre[B, 6, h])
+                                           + d2 * (mre[B, 3, h] - mre[B, 1, h]))
+                Mb[9, h] = mim[B, 9, h] - (d0 * (mim[B, 7, h] - mim[B, 5, h])
+                                           + d1 * (mim[B, 2, h] - mim[B, 6, h])
+                                           + d2 * (mim[B, 3, h] - mim[B, 1, h]))
             for j in range(po + 1):
                 sj = -1.0 if (j & 1) else 1.0
                 nq = (po - j + 1) * (po - j + 2) // 2
@@ -345,7 +404,7 @@ def _m2l(targets, offsets, srcs, centre, radius, theta, p, nh, mom, loc):  # pra
                             dr[h0 + m] = qi - pi  # i (P - Q)
                             di[h0 + m] = pr - qr
                     h = j * (j + 1) // 2 + k
-                    for s in range(0, _NS, 2):
+                    for s in range(0, _NM, 2):
                         ar0 = 0.0
                         ai0 = 0.0
                         ar1 = 0.0
@@ -365,12 +424,15 @@ def _m2l(targets, offsets, srcs, centre, radius, theta, p, nh, mom, loc):  # pra
                             ai1 += a * c_i + b * d_i
                         lr[h, s] += sj * ar0
                         li[h, s] += sj * ai0
-                        if s + 1 < _NS:
-                            lr[h, s + 1] += sj * ar1
-                            li[h, s + 1] += sj * ai1
+                        lr[h, s + 1] += sj * ar1
+                        li[h, s + 1] += sj * ai1
         for h in range(nh):
-            for s in range(_NS):
+            for s in range(9):
                 loc[A, h, s] += complex(lr[h, s], li[h, s])
+            loc[A, h, 9] += complex(lr[h, 7] - lr[h, 5], li[h, 7] - li[h, 5])
+            loc[A, h, 10] += complex(lr[h, 2] - lr[h, 6], li[h, 2] - li[h, 6])
+            loc[A, h, 11] += complex(lr[h, 3] - lr[h, 1], li[h, 3] - li[h, 1])
+            loc[A, h, 12] += complex(lr[h, 9], li[h, 9])
 
 
 @njit(parallel=True, **_JIT)
@@ -447,11 +509,45 @@ def _leaf_expansions(locA, p, nh, Fr, Fi):  # pragma: no cover - compiled
                     Fi[h, f] = d2[d, h].imag
 
 
+_NB = 32  # targets per L2P block (see _l2p_block)
+
+
 @njit(**_JIT)
-def _fields(t0, t1, t2, inv_s, Fr, Fi, p, nh, R, wr, wi, vals, fld, grd):  # pragma: no cover
-    """The twelve fields of :mod:`.farfield` (Phi_mn, Psi_k) and their gradients at offset t
-    from the leaf centre: Psi_k = U_k + t_l d_k U_l - d_k W,
-    d_i Psi_k = d_i U_k + d_k U_i + t_l d_i d_k U_l - d_i d_k W.
+def _l2p_block(pts, i0, nb, c0, c1, c2, inv_s, Fr, Fi, p, nh, R, WR, WI, V):
+    """The 87 expansions of :func:`_leaf_expansions` at the targets i0:i0+nb (offsets from the
+    leaf centre c, in units of s = a): V[f, i] = sum_h w_h(t_i) F_hf, with w = R_h0,
+    2 Re R_hm, 2 Im R_hm (m > 0), the real form of sum_nm R_nm L_nm over m = -n..n.
+
+    The targets are innermost (``V[f, i]``, ``WR[h, i]``): the loop over them has a run-time
+    trip count and vectorises, and each coefficient pair F_hf is loaded once per block, not
+    once per target (the previous per-target loop over the 87 expansions was unrolled by LLVM
+    and stayed scalar: docs/performance.md "Session 16")."""  # pragma: no cover - compiled
+    for k in range(nb):
+        _regular((pts[0, i0 + k] - c0) * inv_s, (pts[1, i0 + k] - c1) * inv_s,
+                 (pts[2, i0 + k] - c2) * inv_s, p, R)
+        for n in range(p + 1):
+            h0 = n * (n + 1) // 2
+            WR[h0, k] = R[h0].real
+            WI[h0, k] = R[h0].imag
+            for m in range(1, n + 1):
+                WR[h0 + m, k] = 2.0 * R[h0 + m].real
+                WI[h0 + m, k] = 2.0 * R[h0 + m].imag
+    for f in range(_NF):
+        for k in range(nb):
+            V[f, k] = 0.0
+    for h in range(nh):
+        for f in range(_NF):
+            a = Fr[h, f]
+            b = Fi[h, f]
+            for k in range(nb):
+                V[f, k] += a * WR[h, k] + b * WI[h, k]
+
+
+@njit(**_JIT)
+def _fields(V, k, t0, t1, t2, inv_s, fld, grd):  # pragma: no cover - compiled
+    """The twelve fields of :mod:`.farfield` (Phi_mn, Psi_k) and their gradients at target k
+    of an L2P block (:func:`_l2p_block`), offset t from the leaf centre:
+    Psi_k = U_k + t_l d_k U_l - d_k W, d_i Psi_k = d_i U_k + d_k U_i + t_l d_i d_k U_l - d_i d_k W.
 
     The expansions are in units of s = a (lengths times inv_s = 1/a), so that their terms
     r^n / (n+m)! and (n-m)! / r^(n+1) stay in range whatever the case's length unit; every
@@ -459,33 +555,18 @@ def _fields(t0, t1, t2, inv_s, Fr, Fi, p, nh, R, wr, wi, vals, fld, grd):  # pra
     t0 *= inv_s
     t1 *= inv_s
     t2 *= inv_s
-    _regular(t0, t1, t2, p, R)
-    for n in range(p + 1):
-        h0 = n * (n + 1) // 2
-        wr[h0] = R[h0].real
-        wi[h0] = R[h0].imag
-        for m in range(1, n + 1):
-            wr[h0 + m] = 2.0 * R[h0 + m].real
-            wi[h0 + m] = 2.0 * R[h0 + m].imag
-    for f in range(_NF):
-        vals[f] = 0.0
-    for h in range(nh):
-        a = wr[h]
-        b = wi[h]
-        for f in range(_NF):
-            vals[f] += a * Fr[h, f] + b * Fi[h, f]
     g_s = inv_s * inv_s
     for s in range(9):
-        fld[s] = inv_s * vals[s]
+        fld[s] = inv_s * V[s, k]
         for d in range(3):
-            grd[d, s] = g_s * vals[9 + 3 * s + d]
-    for k in range(3):
-        fld[9 + k] = inv_s * (vals[36 + k] + t0 * vals[39 + k] + t1 * vals[42 + k]
-                              + t2 * vals[45 + k] - vals[75 + k])
+            grd[d, s] = g_s * V[9 + 3 * s + d, k]
+    for c in range(3):
+        fld[9 + c] = inv_s * (V[36 + c, k] + t0 * V[39 + c, k] + t1 * V[42 + c, k]
+                              + t2 * V[45 + c, k] - V[75 + c, k])
         for i in range(3):
-            grd[i, 9 + k] = g_s * (vals[39 + 3 * k + i] + vals[39 + 3 * i + k]
-                                   + t0 * vals[48 + 3 * k + i] + t1 * vals[57 + 3 * k + i]
-                                   + t2 * vals[66 + 3 * k + i] - vals[78 + 3 * k + i])
+            grd[i, 9 + c] = g_s * (V[39 + 3 * c + i, k] + V[39 + 3 * i + c, k]
+                                   + t0 * V[48 + 3 * c + i, k] + t1 * V[57 + 3 * c + i, k]
+                                   + t2 * V[66 + 3 * c + i, k] - V[78 + 3 * c + i, k])
 
 
 @njit(parallel=True, **_JIT)
@@ -499,20 +580,26 @@ def _near_and_far(leaves, offsets, rng, start, end, centre, tgt, src, c1, c2, a2
         Fi = np.empty((nh, _NF))
         _leaf_expansions(loc[A], p, nh, Fr, Fi)
         R = np.empty(nh, np.complex128)
-        wr = np.empty(nh)
-        wi = np.empty(nh)
-        vals = np.empty(_NF)
+        WR = np.empty((nh, _NB))
+        WI = np.empty((nh, _NB))
+        V = np.empty((_NF, _NB))
         fld = np.empty(12)
         grd = np.empty((3, 12))
         i0 = start[A]
         acc = _ff.near_rows(tgt, src, rng, offsets[t], offsets[t + 1], i0, end[A], kappa, a2)
-        for i in range(i0, end[A]):
-            ac = acc[i - i0]
-            e_near = finish_grad(tgt, i, kappa, c1, (ac[0], ac[1], ac[2], ac[3], ac[4], ac[5],
-                                                     ac[6], ac[7], ac[8], ac[9], ac[10]), gx, gxi)
-            _fields(tgt[0, i] - centre[A, 0], tgt[1, i] - centre[A, 1], tgt[2, i] - centre[A, 2],
-                    inv_s, Fr, Fi, p, nh, R, wr, wi, vals, fld, grd)
-            erow[i] = e_near + _ff.far_contraction(tgt, i, c1, c2, fld, grd, gx, gxi)
+        for j0 in range(i0, end[A], _NB):
+            nb = min(_NB, end[A] - j0)
+            _l2p_block(tgt, j0, nb, centre[A, 0], centre[A, 1], centre[A, 2], inv_s, Fr, Fi,
+                       p, nh, R, WR, WI, V)
+            for k in range(nb):
+                i = j0 + k
+                ac = acc[i - i0]
+                e_near = finish_grad(tgt, i, kappa, c1, (ac[0], ac[1], ac[2], ac[3], ac[4],
+                                                         ac[5], ac[6], ac[7], ac[8], ac[9],
+                                                         ac[10]), gx, gxi)
+                _fields(V, k, tgt[0, i] - centre[A, 0], tgt[1, i] - centre[A, 1],
+                        tgt[2, i] - centre[A, 2], inv_s, fld, grd)
+                erow[i] = e_near + _ff.far_contraction(tgt, i, c1, c2, fld, grd, gx, gxi)
 
 
 @njit(parallel=True, **_JIT)
@@ -530,17 +617,22 @@ def _stress_near_and_far(leaves, offsets, rng, start, end, centre, pts, src, c1,
         Fi = np.empty((nh, _NF))
         _leaf_expansions(loc[A], p, nh, Fr, Fi)
         R = np.empty(nh, np.complex128)
-        wr = np.empty(nh)
-        wi = np.empty(nh)
-        vals = np.empty(_NF)
+        WR = np.empty((nh, _NB))
+        WI = np.empty((nh, _NB))
+        V = np.empty((_NF, _NB))
         fld = np.empty(12)
         grd = np.empty((3, 12))
         sg = np.empty((3, 3))
-        for i in range(start[A], end[A]):
-            acc = _ff.near_stress(pts, i, src, rng, offsets[t], offsets[t + 1], k2, k3, a2)
-            _fields(pts[0, i] - centre[A, 0], pts[1, i] - centre[A, 1], pts[2, i] - centre[A, 2],
-                    inv_s, Fr, Fi, p, nh, R, wr, wi, vals, fld, grd)
-            _ff.far_stress(grd, acc, c1, c2, sg, out, i)
+        for j0 in range(start[A], end[A], _NB):
+            nb = min(_NB, end[A] - j0)
+            _l2p_block(pts, j0, nb, centre[A, 0], centre[A, 1], centre[A, 2], inv_s, Fr, Fi,
+                       p, nh, R, WR, WI, V)
+            for kk in range(nb):
+                i = j0 + kk
+                acc = _ff.near_stress(pts, i, src, rng, offsets[t], offsets[t + 1], k2, k3, a2)
+                _fields(V, kk, pts[0, i] - centre[A, 0], pts[1, i] - centre[A, 1],
+                        pts[2, i] - centre[A, 2], inv_s, fld, grd)
+                _ff.far_stress(grd, acc, c1, c2, sg, out, i)
 
 
 class _Expansions:
@@ -571,10 +663,8 @@ class _Expansions:
         scale = a if a > 0.0 else 1.0
         self.inv_s = 1.0 / scale
         if m2l.shape[0]:
-            q = np.empty((m, 12))
-            q[:, :9] = (ts[:, :, None] * bs[:, None, :]).reshape(m, 9)
-            e = np.cross(bs, ts)
-            q[:, 9:] = e
+            q = _ff.strengths(bs, ts)
+            e = np.ascontiguousarray(q[:, 9:])
             cs, rs = centre / scale, radius / scale
             mom = np.zeros((nn, nh, _NS), np.complex128)
             _p2m(start, end, nchild, cs, np.ascontiguousarray(xs / scale), q, e,
@@ -585,8 +675,10 @@ class _Expansions:
                 _m2m(nodes, child0, nchild, cs, p, nh, mom)
             ph.append(time.process_time())
             tg, off, sr = _ff._group(m2l, nn, balance=True)
-            _m2l(tg, off, sr, cs, rs, theta, p, nh, mom, loc)
+            mre, mim = _split_moments(mom)
             del mom
+            _m2l(tg, off, sr, cs, rs, theta, p, nh, mre, mim, loc)
+            del mre, mim
             ph.append(time.process_time())
             for lv in range(int(level.max())):
                 nodes = np.flatnonzero((level == lv) & (nchild > 0))
@@ -617,9 +709,7 @@ class _Expansions:
                          **self.phases)
 
     def unsort(self, arr: np.ndarray) -> np.ndarray:
-        out = np.empty_like(arr)
-        out[self.order] = arr
-        return out
+        return _ff.unsort(self.order, arr)
 
 
 def laplace_energy_and_gradients(x: np.ndarray, b: np.ndarray, xi: np.ndarray, c1: float,

@@ -87,7 +87,9 @@ def pack_targets(x: np.ndarray, b: np.ndarray, xi: np.ndarray) -> np.ndarray:
     >>> pack_targets(np.zeros((2, 3)), np.ones((2, 3)), np.ones((2, 3))).shape
     (9, 2)
     """
-    return np.ascontiguousarray(np.concatenate([x.T, b.T, xi.T], axis=0), dtype=np.float64)
+    out = np.empty((9, x.shape[0]))
+    _pack(np.asarray(x, np.float64), np.asarray(b, np.float64), np.asarray(xi, np.float64), out)
+    return out
 
 
 def pack_sources(x: np.ndarray, b: np.ndarray, xi: np.ndarray) -> np.ndarray:
@@ -96,9 +98,26 @@ def pack_sources(x: np.ndarray, b: np.ndarray, xi: np.ndarray) -> np.ndarray:
     >>> pack_sources(np.zeros((2, 3)), np.ones((2, 3)), np.ones((2, 3))).shape
     (13, 2)
     """
-    s = np.einsum("ij,ij->i", b, xi)[None, :]
-    e = np.cross(b, xi).T
-    return np.ascontiguousarray(np.concatenate([x.T, b.T, xi.T, s, e], axis=0), dtype=np.float64)
+    out = np.empty((13, x.shape[0]))
+    _pack(np.asarray(x, np.float64), np.asarray(b, np.float64), np.asarray(xi, np.float64), out)
+    return out
+
+
+@njit(parallel=True, **_JIT)
+def _pack(x, b, xi, out):  # pragma: no cover - compiled
+    """Rows x, b, xi and, for a (13, M) ``out``, b.xi and b x xi: one parallel pass (numpy's
+    concatenate, einsum and cross took 0.3 s at 1e6 monopoles)."""
+    for j in prange(x.shape[0]):
+        for d in range(3):
+            out[d, j] = x[j, d]
+            out[3 + d, j] = b[j, d]
+            out[6 + d, j] = xi[j, d]
+        if out.shape[0] < 13:
+            continue
+        out[9, j] = b[j, 0] * xi[j, 0] + b[j, 1] * xi[j, 1] + b[j, 2] * xi[j, 2]
+        out[10, j] = b[j, 1] * xi[j, 2] - b[j, 2] * xi[j, 1]
+        out[11, j] = b[j, 2] * xi[j, 0] - b[j, 0] * xi[j, 2]
+        out[12, j] = b[j, 0] * xi[j, 1] - b[j, 1] * xi[j, 0]
 
 
 # ---------------------------------------------------------------------------------------------
