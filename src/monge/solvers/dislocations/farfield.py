@@ -795,7 +795,6 @@ class _Expansions:
         c0 = time.process_time()  # CPU time of all threads: honest on a shared machine
         tab = _tables(P)
         (n_p, deg, m1, m2, par, shift, fac, pa, pb, pg, pc, boff, gi, gf) = tab
-        m = x.shape[0]
         lo = x.min(axis=0)
         ext = float((x.max(axis=0) - lo).max())
         size = ext * (1.0 + 1e-9) if ext > 0 else 1.0  # all at one point: one cell

@@ -643,7 +643,6 @@ class _Expansions:
         t0 = time.perf_counter()
         c0 = time.process_time()
         nh = (p + 1) * (p + 2) // 2
-        m = x.shape[0]
         lo = x.min(axis=0)
         ext = float((x.max(axis=0) - lo).max())
         size = ext * (1.0 + 1e-9) if ext > 0 else 1.0
