@@ -57,8 +57,11 @@ _REASONS = {
 class ShapeFunctionError(NumericalError, ValueError):
     """Shape functions cannot be built at a point; names the point and its position."""
 
-    def __init__(self, point: int, position: np.ndarray, reason: str, count: int = 1):
+    def __init__(self, point: int, position: np.ndarray, reason: str, count: int = 1,
+                 points: np.ndarray | None = None):
         self.point = int(point)
+        # every failing point (the first is ``point``): a caller may fall back on them alone
+        self.points = np.asarray([point] if points is None else points, dtype=np.int64)
         self.position = np.asarray(position)
         pos = ", ".join(f"{v:.6g}" for v in self.position)
         more = f" ({count - 1} more points fail)" if count > 1 else ""
@@ -759,7 +762,8 @@ def shape_functions(
         bad = np.flatnonzero(status)
     if bad.size:
         p = int(bad[0])
-        raise ShapeFunctionError(p, x[p], _REASONS[int(status[p])], count=bad.size)
+        raise ShapeFunctionError(p, x[p], _REASONS[int(status[p])], count=bad.size,
+                                 points=bad)
     if not compact:
         return ShapeFunctions(indptr, indices, values, grads, lam, n)
     counts = np.zeros(x.shape[0] + 1, dtype=np.int64)

@@ -11,9 +11,11 @@ holds that configuration (596 monopoles, three Burgers vectors of one junction g
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from monge.case import load_case
 from monge.core.lines import stencil as ls
+from monge.errors import NumericalError
 from monge.solvers import dislocations
 from monge.solvers.dislocations.transport import transport_stencil
 
@@ -63,3 +65,31 @@ def test_the_junction_grain_at_t_124_closes_at_round_off():
     # and the rows' conditions are met as at every other step of the grain (1e-7 to 1.7e-6
     # measured; 0.05 before)
     assert st.defect < 1e-4
+
+
+def test_the_gaussian_fall_back_takes_only_the_rows_where_the_line_lme_does_not_exist():
+    # a closed loop, nodes on every other monopole; one monopole's line element turned 85
+    # degrees in the plane: every node of its support lies on one side of its tangent line,
+    # so its line LME does not exist.  Only its row falls back on the Gaussian; before, every
+    # row did, and a cusp next to a Frank-Read source put a loop 100 a away on the Gaussian
+    # map step after step, which rippled and tore it (docs/dislocations.md "Repeated
+    # emission")
+    from monge.core.lines import circular_loop, line_stencil
+
+    x, b, xi = circular_loop([0, 0, 0], [0, 0, 1.0], 4.0, [1.0, 0, 0], 24)
+    nodes = np.arange(0, 24, 2)
+    ref = line_stencil(x, b, xi, nodes=nodes, shape="lme", closure=True)
+    k, a = 5, np.radians(85.0)
+    turned = xi.copy()
+    turned[k] = np.cos(a) * xi[k] + np.sin(a) * np.cross([0, 0, 1.0], xi[k])
+    st = line_stencil(x, b, turned, nodes=nodes, shape="lme", closure=True)
+    assert ref.shape == "lme" and st.shape == "lme+gaussian"
+    diff = np.abs((st.N - ref.N).toarray()).max(axis=1)
+    assert np.flatnonzero(diff > 0).tolist() == [k]
+    # the row that fell back is the Gaussian's, still a partition of unity, and the closure
+    # holds to round-off (the defect of the corrected stencil)
+    assert abs(st.N[k].sum() - 1.0) < 1e-14
+    assert st.defect < 1e-12
+    # without the closure there is no fall-back: the line LME's failure is an error
+    with pytest.raises(NumericalError, match="monopole 5"):
+        line_stencil(x, b, turned, nodes=nodes, shape="lme", closure=False)

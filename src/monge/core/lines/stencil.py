@@ -237,37 +237,47 @@ def line_spacing(
     return out
 
 
-def _lme_line(indptr, cols, s, hk, gamma, tol, skip=None):
+def _lme_line(indptr, cols, s, hk, gamma, tol, skip=None, fallback=False):
     """1-D LME shape functions at s = 0 on each row's projected neighbours (one core call).
 
     Rows in ``skip`` (pinned monopoles, whose rows are zero anyway) are left out of the core
-    call and get N = 0, dN = 0."""
+    call and get N = 0, dN = 0.  With ``fallback``, rows where the LME does not exist are left
+    out too and returned as a mask (the caller gives them another shape function); without
+    it they raise.  Returns N, dN and that mask (None without ``fallback``)."""
     m = indptr.shape[0] - 1
     nnz = cols.shape[0]
     N = np.zeros(nnz)
     dN = np.zeros(nnz)
     live = np.ones(m, bool) if skip is None else ~np.asarray(skip, bool)
-    if not np.any(live):
-        return N, dN
-    rows_live = np.flatnonzero(live)
-    counts = np.diff(indptr)[rows_live]
-    entries = np.concatenate([np.arange(indptr[a], indptr[a + 1]) for a in rows_live]) \
-        if rows_live.size < m else np.arange(nnz)
-    sub_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    cand = (sub_ptr, np.arange(entries.size, dtype=np.int64))
-    try:
-        sf = shape_functions(np.zeros((rows_live.size, 1)), s[entries][:, None], gamma=gamma,
-                             h=hk[entries], tol=tol, candidates=cand)
-    except ShapeFunctionError as exc:
-        raise NumericalError(
-            f"line shape functions at monopole {rows_live[exc.point]}: "
-            f"{str(exc).split(': ', 1)[-1]} "
-            "(a monopole needs neighbours on both sides along its line within the support; "
-            "is the line open, or the spacing larger than the support?)") from None
+    failed = np.zeros(m, bool) if fallback else None
+    for _ in range(2):
+        if not np.any(live):
+            return N, dN, failed
+        rows_live = np.flatnonzero(live)
+        counts = np.diff(indptr)[rows_live]
+        entries = np.concatenate([np.arange(indptr[a], indptr[a + 1]) for a in rows_live]) \
+            if rows_live.size < m else np.arange(nnz)
+        sub_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        cand = (sub_ptr, np.arange(entries.size, dtype=np.int64))
+        try:
+            sf = shape_functions(np.zeros((rows_live.size, 1)), s[entries][:, None],
+                                 gamma=gamma, h=hk[entries], tol=tol, candidates=cand)
+            break
+        except ShapeFunctionError as exc:
+            if not fallback or failed.any():
+                raise NumericalError(
+                    f"line shape functions at monopole {rows_live[exc.point]}: "
+                    f"{str(exc).split(': ', 1)[-1]} "
+                    "(a monopole needs neighbours on both sides along its line within the "
+                    "support; is the line open, or the spacing larger than the support?)"
+                ) from None
+            # each row is its own problem: the others come out the same without these
+            failed[rows_live[exc.points]] = True
+            live &= ~failed
     # sf drops zero weights: map its entries back onto the pattern
     N[entries[sf.indices]] = sf.values
     dN[entries[sf.indices]] = sf.gradients[:, 0]
-    return N, dN
+    return N, dN, failed
 
 
 def _gaussian(rows, d, s, hk, gamma, m, prior=None):
@@ -317,20 +327,26 @@ def _empty_stencil(nodes, cls, closure) -> LineStencil:
 
 def _plain_shape_functions(shape, closure, indptr, rows, cols, d, s, hk, gamma, tol, fx, m):
     """N_ac and dN_c/ds of the line LME (docs/theory.md §2.2) or the Gaussian (§2.7), and the
-    shape used: the Gaussian is the fall-back where the line LME does not exist."""
-    used = shape
-    if shape == "lme":
-        try:
-            N, dN = _lme_line(indptr, cols, s, hk, gamma, tol, fx)
-        except NumericalError:
-            if not closure:
-                raise
-            # a monopole with nodes on one side only (a distorted or collapsing loop): the
-            # Gaussian stencil always exists, and the closure makes it exact all the same
-            used = "gaussian"
-    if used == "gaussian":
+    shape used: the Gaussian is the fall-back in the rows where the line LME does not exist
+    (``"lme+gaussian"``).
+
+    The fall-back is per row: each row is the map evaluated at one monopole, corrected to
+    consistency and closed afterwards like any other (:func:`_one_map`, the closure), so the
+    other rows keep the LME.  It was global (every row Gaussian as soon as one failed), and a
+    monopole without nodes on one side, at the cusp that a Frank-Read source leaves, put the
+    whole configuration on the Gaussian step after step: the emitted loop, 100 a away,
+    rippled and tore (docs/dislocations.md "Repeated emission")."""
+    if shape == "gaussian":
         N, dN = _gaussian(rows, d, s, hk, gamma, m)
-    return N, dN, used
+        return N, dN, shape
+    N, dN, failed = _lme_line(indptr, cols, s, hk, gamma, tol, fx, fallback=closure)
+    if failed is None or not failed.any():
+        return N, dN, shape
+    # a monopole with nodes on one side only (a distorted or collapsing loop, a cusp): the
+    # Gaussian stencil always exists, and the closure makes it exact all the same
+    Ng, dNg = _gaussian(rows, d, s, hk, gamma, m)
+    sub = failed[rows]
+    return np.where(sub, Ng, N), np.where(sub, dNg, dN), "lme+gaussian"
 
 
 def _one_map(N, dN, rows, cols, d, s, t, nodes, fx, m, ell, order, reach=None):

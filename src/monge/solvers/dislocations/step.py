@@ -180,12 +180,14 @@ def remesh_lines(model: Model, st: State) -> State:
         # that meet annihilate into the two bridges of measure.reconnect, and the lines are
         # recovered across them at the next ordering (a Frank-Read source pinches off its loop)
         x, b, xi, arrays, annihilated = measure.reconnect(x, b, xi, arrays, tr.capture_radius)
-    debris, lost = 0, 0.0
-    if annihilated:
-        x, b, xi, arrays, debris, lost = _remove_debris(x, b, xi, arrays, tr)
     x, b, xi, arrays, stats = remesh(
         x, b, xi, arrays, max_spacing=tr.max_spacing, min_spacing=tr.min_spacing,
         collapse_length=2 * math.pi * tr.collapse_radius)
+    debris, lost = 0, 0.0
+    if annihilated:
+        # after the splits and merges: a merge next to the bridges can close a piece of two
+        # or three monopoles on itself (examples/dipole_annihilation.toml, line-based)
+        x, b, xi, arrays, debris, lost = _remove_debris(x, b, xi, arrays, tr)
     if stats.splits == stats.merges == stats.removed == respaced == annihilated == 0:
         return st
     totals = totals.add(splits=stats.splits, merges=stats.merges,
