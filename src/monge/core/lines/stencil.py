@@ -245,39 +245,51 @@ def _lme_line(indptr, cols, s, hk, gamma, tol, skip=None, fallback=False):
     out too and returned as a mask (the caller gives them another shape function); without
     it they raise.  Returns N, dN and that mask (None without ``fallback``)."""
     m = indptr.shape[0] - 1
-    nnz = cols.shape[0]
-    N = np.zeros(nnz)
-    dN = np.zeros(nnz)
+    N = np.zeros(cols.shape[0])
+    dN = np.zeros(cols.shape[0])
     live = np.ones(m, bool) if skip is None else ~np.asarray(skip, bool)
     failed = np.zeros(m, bool) if fallback else None
-    for _ in range(2):
-        if not np.any(live):
-            return N, dN, failed
-        rows_live = np.flatnonzero(live)
-        counts = np.diff(indptr)[rows_live]
-        entries = np.concatenate([np.arange(indptr[a], indptr[a + 1]) for a in rows_live]) \
-            if rows_live.size < m else np.arange(nnz)
-        sub_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        cand = (sub_ptr, np.arange(entries.size, dtype=np.int64))
+    try:
+        _lme_rows(indptr, s, hk, gamma, tol, live, N, dN)
+    except ShapeFunctionError as exc:
+        if not fallback:
+            raise _no_line_lme(exc) from None
+        # each row is its own problem: the others come out the same without these
+        failed[np.flatnonzero(live)[exc.points]] = True
         try:
-            sf = shape_functions(np.zeros((rows_live.size, 1)), s[entries][:, None],
-                                 gamma=gamma, h=hk[entries], tol=tol, candidates=cand)
-            break
-        except ShapeFunctionError as exc:
-            if not fallback or failed.any():
-                raise NumericalError(
-                    f"line shape functions at monopole {rows_live[exc.point]}: "
-                    f"{str(exc).split(': ', 1)[-1]} "
-                    "(a monopole needs neighbours on both sides along its line within the "
-                    "support; is the line open, or the spacing larger than the support?)"
-                ) from None
-            # each row is its own problem: the others come out the same without these
-            failed[rows_live[exc.points]] = True
-            live &= ~failed
+            _lme_rows(indptr, s, hk, gamma, tol, live & ~failed, N, dN)
+        except ShapeFunctionError as exc2:
+            raise _no_line_lme(exc2) from None
+    return N, dN, failed
+
+
+def _lme_rows(indptr, s, hk, gamma, tol, live, N, dN):
+    """The line LME of the rows in ``live`` into N, dN; raises ShapeFunctionError, with the
+    failing points numbered among the live rows."""
+    rows_live = np.flatnonzero(live)
+    if rows_live.size == 0:
+        return
+    counts = np.diff(indptr)[rows_live]
+    entries = np.concatenate([np.arange(indptr[a], indptr[a + 1]) for a in rows_live]) \
+        if rows_live.size < live.shape[0] else np.arange(N.shape[0])
+    sub_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    cand = (sub_ptr, np.arange(entries.size, dtype=np.int64))
+    try:
+        sf = shape_functions(np.zeros((rows_live.size, 1)), s[entries][:, None], gamma=gamma,
+                             h=hk[entries], tol=tol, candidates=cand)
+    except ShapeFunctionError as exc:
+        exc.row = int(rows_live[exc.point])
+        raise
     # sf drops zero weights: map its entries back onto the pattern
     N[entries[sf.indices]] = sf.values
     dN[entries[sf.indices]] = sf.gradients[:, 0]
-    return N, dN, failed
+
+
+def _no_line_lme(exc) -> NumericalError:
+    return NumericalError(
+        f"line shape functions at monopole {exc.row}: {str(exc).split(': ', 1)[-1]} "
+        "(a monopole needs neighbours on both sides along its line within the support; "
+        "is the line open, or the spacing larger than the support?)")
 
 
 def _gaussian(rows, d, s, hk, gamma, m, prior=None):
@@ -344,9 +356,9 @@ def _plain_shape_functions(shape, closure, indptr, rows, cols, d, s, hk, gamma, 
         return N, dN, shape
     # a monopole with nodes on one side only (a distorted or collapsing loop, a cusp): the
     # Gaussian stencil always exists, and the closure makes it exact all the same
-    Ng, dNg = _gaussian(rows, d, s, hk, gamma, m)
-    sub = failed[rows]
-    return np.where(sub, Ng, N), np.where(sub, dNg, dN), "lme+gaussian"
+    sub = failed[rows]  # every entry of those rows, so the Gaussian's sums run over them all
+    N[sub], dN[sub] = _gaussian(rows[sub], d[sub], s[sub], hk[sub], gamma, m)
+    return N, dN, "lme+gaussian"
 
 
 def _one_map(N, dN, rows, cols, d, s, t, nodes, fx, m, ell, order, reach=None):

@@ -95,15 +95,28 @@ def parameters(tolerance: float) -> FMMParams:
     """
     if not (0.0 < tolerance < 1.0):
         raise ValueError(f"far-field tolerance must lie in (0, 1), got {tolerance!r}")
-    theta = 0.3
-    order = max(2, math.ceil(math.log(tolerance) / math.log(theta)) - 3)
-    if order > 14:
-        # below ~3e-10 the order stays at 14 and the opening angle closes instead, to
-        # theta = tol^(1/17), so that theta^(P+3) = tol as above (clipped at theta = 0.3 the
-        # error stopped falling: 4.3e-10 at 1e-10 on the test cloud)
-        order = 14
-        theta = tolerance ** (1.0 / 17.0)
+    # below ~3e-10 the order stays at 14 and the opening angle closes to tol^(1/17) (with
+    # theta kept at 0.3 the error stopped falling: 4.3e-10 at 1e-10 on the test cloud)
+    order, theta = order_and_angle(tolerance, 0.3, 3, 2, 14)
     return FMMParams(order, theta, 128, 2048)
+
+
+def order_and_angle(tolerance: float, theta: float, offset: int, lowest: int,
+                    highest: int) -> tuple[int, float]:
+    """The expansion order P = ceil(log(tol) / log(theta)) - offset (at least ``lowest``) of
+    a tree whose error falls like theta^(P + offset); where P would exceed ``highest`` it
+    stays there and the opening angle closes instead, to theta = tol^(1/(highest + offset)),
+    so that theta^(P + offset) = tol all the same (both trees of this package).
+
+    >>> order_and_angle(1e-6, 0.5, 2, 3, 20)
+    (18, 0.5)
+    >>> P, th = order_and_angle(1e-8, 0.5, 2, 3, 20); P, round(th, 3)
+    (20, 0.433)
+    """
+    order = max(lowest, math.ceil(math.log(tolerance) / math.log(theta)) - offset)
+    if order > highest:
+        return highest, tolerance ** (1.0 / (highest + offset))
+    return order, theta
 
 
 # ---------------------------------------------------------------------------------------------

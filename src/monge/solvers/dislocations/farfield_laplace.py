@@ -108,14 +108,9 @@ def laplace_parameters(tolerance: float) -> LaplaceParams:
     """
     if not (0.0 < tolerance < 1.0):
         raise ValueError(f"far-field tolerance must lie in (0, 1), got {tolerance!r}")
-    theta = 0.5
-    order = max(3, math.ceil(math.log(tolerance) / math.log(theta)) - 2)
-    if order > _MAX_ORDER:
-        # below ~1e-7 the degree stops at 20 and the opening angle closes instead, to
-        # theta = tol^(1/22), so that theta^(p+2) = tol as above (before, p was clipped at 20
-        # with theta = 0.5 and 1e-8 gave 4.0e-8 on the 1e5 cloud; with theta = 0.433, 2.9e-9)
-        order = _MAX_ORDER
-        theta = tolerance ** (1.0 / (_MAX_ORDER + 2))
+    # below ~1e-7 the degree stops at 20 and the opening angle closes to tol^(1/22) (with
+    # theta kept at 0.5, 1e-8 gave 4.0e-8 on the 1e5 cloud; at theta = 0.433, 2.9e-9)
+    order, theta = _ff.order_and_angle(tolerance, 0.5, 2, 3, _MAX_ORDER)
     gap = (0.375 / tolerance) ** 0.25
     return LaplaceParams(order, theta, 512, 4096, gap)
 
@@ -207,7 +202,7 @@ def _derivatives(L, p, dx, dy, dz):  # pragma: no cover - compiled
 # expansions
 # ---------------------------------------------------------------------------------------------
 @njit(parallel=True, **_JIT)
-def _p2m(start, end, nchild, centre, xs, q, e, a2, p, nh, mom):  # pragma: no cover
+def _p2m(start, end, nchild, centre, xs, q, a2, p, nh, mom):  # pragma: no cover
     """Multipoles of the leaves: M_nm = sum q conj(R_nm(y - c)); density 12 is
     (y - c).e conj(R_nm) + (a^2 / 2) e.grad conj(R_nm) (the dipole -(a^2/2) div U).
 
@@ -229,15 +224,16 @@ def _p2m(start, end, nchild, centre, xs, q, e, a2, p, nh, mom):  # pragma: no co
             t1 = xs[j, 1] - centre[c, 1]
             t2 = xs[j, 2] - centre[c, 2]
             _regular(t0, t1, t2, p, R)
-            ye = t0 * e[j, 0] + t1 * e[j, 1] + t2 * e[j, 2]
-            ep = 0.5 * complex(e[j, 0], e[j, 1])  # (e_x + i e_y) / 2
+            e0, e1, e2 = q[j, 9], q[j, 10], q[j, 11]  # e = b x xi
+            ye = t0 * e0 + t1 * e1 + t2 * e2
+            ep = 0.5 * complex(e0, e1)  # (e_x + i e_y) / 2
             em = ep.conjugate()
             for n in range(p + 1):
                 for m in range(n + 1):
                     h = n * (n + 1) // 2 + m
                     # e.grad conj R_nm = e_z cR_{n-1,m} - (e_x - i e_y)/2 cR_{n-1,m-1}
                     #                    + (e_x + i e_y)/2 cR_{n-1,m+1}
-                    dip = (e[j, 2] * _get(R, n - 1, m).conjugate()
+                    dip = (e2 * _get(R, n - 1, m).conjugate()
                            - em * _get(R, n - 1, m - 1).conjugate()
                            + ep * _get(R, n - 1, m + 1).conjugate())
                     Dr[h] = 0.5 * a2 * dip.real
@@ -663,11 +659,10 @@ class _Expansions:
         self.inv_s = 1.0 / scale
         if m2l.shape[0]:
             q = _ff.strengths(bs, ts)
-            e = np.ascontiguousarray(q[:, 9:])
             cs, rs = centre / scale, radius / scale
             mom = np.zeros((nn, nh, _NS), np.complex128)
-            _p2m(start, end, nchild, cs, np.ascontiguousarray(xs / scale), q, e,
-                 (a / scale) ** 2, p, nh, mom)
+            _p2m(start, end, nchild, cs, np.ascontiguousarray(xs / scale), q, (a / scale) ** 2,
+                 p, nh, mom)
             ph = [time.process_time()]
             for lv in range(int(level.max()) - 1, -1, -1):
                 nodes = np.flatnonzero((level == lv) & (nchild > 0))
