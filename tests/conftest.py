@@ -196,7 +196,7 @@ def pytest_configure(config: pytest.Config) -> None:
     gas boxes of tests/unit/flow/test_flow.py over 68 s (unfinished) against 12 s. In CI the
     tests that step a solver themselves ran 3–7 times their one-thread time (the confined gas
     in 3D 51 s, 7.5 s of CPU on one thread). The driver already runs small clouds on one thread
-    (monge.driver, SERIAL_BELOW); this does the same for the tests. The ceiling
+    (monge.core.threads); this does the same for the tests. The ceiling
     numba.config.NUMBA_NUM_THREADS is left as it is, so that a test of thread independence
     (tests/unit/dislocations/test_pair_kernels.py) still runs on 2."""
     workerinput = getattr(config, "workerinput", None)

@@ -34,6 +34,7 @@ import numpy as np
 from monge import rundir, verification
 from monge._version import __version__
 from monge.case import is_case, load_case, resolved
+from monge.core.threads import serial_for
 from monge.errors import CaseError, Interrupted, MongeError, NumericalError
 from monge.output import Writer, jsonable, read_checkpoint, write_checkpoint, write_json
 from monge.progress import Progress
@@ -54,7 +55,6 @@ def _finite(fields: dict[str, np.ndarray]) -> str | None:
     return None
 
 
-SERIAL_BELOW = 20000
 CHECKPOINT_FORMAT = 1  # attrs["format"] of checkpoint.h5; a restart refuses any other
 MAX_STEPS = 10_000_000
 # Keys a restart may change: how long to run and what to write.
@@ -245,10 +245,7 @@ class _Run:
             resume = tuple(json.loads(_attr(attrs, k)) for k in ("points_series",
                                                                   "nodes_series"))
             self.summary["restarted_from"] = {"step": self.state.step, "time": self.state.t}
-        if self.state.points.shape[0] < SERIAL_BELOW:
-            # A parallel kernel launch costs tens of µs, and far more when the cores are
-            # shared: small runs go faster on one thread (Sod, 400 points, to t = 0.05: 1.0 s
-            # serial, and 18 s on two threads of a loaded machine).
+        if serial_for(self.state.points.shape[0]):  # small runs: one thread (core.threads)
             numba.set_num_threads(1)
         self.summary["environment"]["threads"] = numba.get_num_threads()
         self.writer = Writer(self.out, case.name, case.output.vtk, resume=resume)

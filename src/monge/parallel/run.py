@@ -30,6 +30,7 @@ import numpy as np
 
 from monge import rundir
 from monge._version import __version__
+from monge.core.threads import serial_for
 from monge.errors import CaseError, Interrupted, MongeError, NumericalError
 from monge.parallel.collective import Collective
 from monge.signals import StopSignals
@@ -37,7 +38,6 @@ from monge.signals import StopSignals
 __all__ = ["CHECKPOINT", "main_run", "run_parallel", "supported"]
 
 CHECKPOINT = "checkpoint_rank{rank}.h5"
-SERIAL_BELOW = 20000  # points per rank below which a rank runs its kernels on one thread
 
 
 def supported(case: Any, ranks: int) -> None:
@@ -148,7 +148,7 @@ class _ParallelRun:
             self.summary["restarted_from"] = {"step": self.part.state.step,
                                               "time": self.part.state.t}
         del state
-        if self.part.state.points.shape[0] < SERIAL_BELOW:
+        if serial_for(self.part.state.points.shape[0]):  # per rank (core.threads)
             numba.set_num_threads(1)
         self.summary["environment"]["threads"] = numba.get_num_threads()
         with self.g.section():

@@ -28,6 +28,7 @@ import numpy as np
 
 from monge.core.lines import NodelessMonopole, cycles, line_order, push_forward, remesh, respace
 from monge.core.lines.remesh import drop_lines
+from monge.core.threads import threads_for
 from monge.errors import NumericalError
 from monge.solvers.dislocations import measure
 from monge.solvers.dislocations.energies import applied_work, configuration_energy
@@ -370,5 +371,10 @@ def _record(model: Model, state: State, st: State, dt: float) -> State:
 def step(model: Model, state: State, dt: float) -> State:
     """Advance by dt: incremental minimisation (cut into substeps where the displacement would
     exceed transport.max_step or a line element turn by more than transport.max_turn),
-    push-forward, remeshing, new stencil; then the energies (docs/theory.md §6.3, §6.8)."""
-    return _record(model, state, _advance(model, state, dt), dt)
+    push-forward, remeshing, new stencil; then the energies (docs/theory.md §6.3, §6.8).
+
+    Below ``core.threads.SERIAL_BELOW`` monopoles the step runs on one numba thread, called
+    from Python as through ``monge run``: between its kernel launches L-BFGS runs in Python,
+    and a parallel launch after it waits for the sleeping threads."""
+    with threads_for(state.x.shape[0]):
+        return _record(model, state, _advance(model, state, dt), dt)
