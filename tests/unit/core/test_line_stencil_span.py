@@ -93,3 +93,25 @@ def test_the_gaussian_fall_back_takes_only_the_rows_where_the_line_lme_does_not_
     # without the closure there is no fall-back: the line LME's failure is an error
     with pytest.raises(NumericalError, match="monopole 5"):
         line_stencil(x, b, turned, nodes=nodes, shape="lme", closure=False)
+
+
+def test_a_row_that_its_nodes_cannot_make_consistent_is_named_and_made_a_node():
+    # examples/frank_read_emission.toml at t = 9 476 (session 18's trajectory): the first
+    # free monopole past a pin of the re-formed source (141, at (-0.3, 10.1)) has its element
+    # across the line through the positions, and in its cone only the two pins and two nodes
+    # 9 a away.  The least-change closure of the source then went nearly singular: terms
+    # |W_ac| |x_c - x_a| / |xi_a| of 1.6e6 (at most 13 on the example's other states), and the
+    # map reversed line elements at every step size (the run stopped after 16 cuts).  With
+    # that monopole a node of its own the stencil is sane again (what retransport does).
+    from monge.core.lines import wildest_row
+
+    data = np.load(ROOT / "tests" / "data" / "frank_read_wild_row.npz")
+    model, _ = dislocations.init(load_case(ROOT / "examples" / "frank_read_emission.toml"))
+    args = (data["x"], data["b"], data["xi"])
+    st = transport_stencil(model, *args, data["node"], data["pinned"], data["line"])
+    assert wildest_row(st, data["x"], data["xi"]) == 141
+    node = data["node"].copy()
+    node[141] = True
+    st = transport_stencil(model, *args, node, data["pinned"], data["line"])
+    assert wildest_row(st, data["x"], data["xi"]) is None
+    assert np.abs(st.W.data).max() < 10.0 and st.defect < 1e-8

@@ -153,6 +153,12 @@ def test_frank_read_source_pinches_off_a_loop_and_re_forms():
     assert emitted is not None, "no loop was emitted"
     loops, source = emitted
     loop, src = max(loops, key=len), source[0]
+    # each line closed on itself (before core.lines.remesh.close_lines the loop and the
+    # source were open by +-0.07 a at the pinch-off: its bridges are chords between the
+    # positions, which the pushed-forward line elements are not quite)
+    for c in loops + source:
+        assert np.linalg.norm(st.xi[c].sum(axis=0)) <= (st.step + 1) * content_roundoff(
+            st.b, st.xi)
     # the loop encloses the source: its slipped area is large, and it winds once round the
     # segment's middle and round each pin
     area = 0.5 * np.cross(st.x[loop], st.xi[loop]).sum(axis=0)[2]
@@ -213,9 +219,13 @@ def emission_run():
             return None
         c = max(loops, key=len)
         area = 0.5 * abs(np.cross(st.x[c], st.xi[c]).sum(axis=0)[2])
+        # reported, not asserted: the emitted loop is closed to ~1e-12 at most probes, but
+        # open by up to 0.28 a while a stray monopole holds its balance (docs/dislocations.md
+        # "Each line closed on itself")
+        gaps.append(float(np.linalg.norm(st.xi[c].sum(axis=0))))
         return area, float(np.linalg.norm(st.xi[c], axis=1).sum())
 
-    emissions, h_prev, ratios, probe, broken = [], 0.0, [], None, []
+    emissions, h_prev, ratios, probe, broken, widest, gaps = [], 0.0, [], None, [], 0.0, []
     while st.t < case.time.end - 1e-9:
         st = dd.step(model, st, case.time.dt)
         d = dd.diagnostics(model, st)
@@ -223,6 +233,7 @@ def emission_run():
                 and d["closedness_residual"] < 1e-12 and d["removed_content"] == 0.0):
             broken.append((st.t, d["burgers_content_drift"], d["closedness_residual"],
                            d["removed_content"]))
+        widest = max(widest, d["open_content"])  # reported: pieces out of order count too
         h = vd.source_sagitta(st.x, st.xi, st.b, st.line, st.pinned, pins)
         if h_prev > 2 * L and h < L:
             emissions.append(st.t)
@@ -240,16 +251,18 @@ def emission_run():
             v = (a1 - a0) / 40.0 / (0.5 * (l0 + l1))
             ratios.append((R, v / ((tau + f_self(R)) / m.drag)))
             probe = None
-    print(f"emissions at t = {emissions}, drift {d['burgers_content_drift']:.2e}; emitted "
-          f"loop velocity / glide-loop reference (R, ratio): {ratios}")
+    print(f"emissions at t = {emissions}, drift {d['burgers_content_drift']:.2e}, largest "
+          f"open content {widest:.2e}, emitted loops open by {gaps}; emitted loop velocity "
+          f"/ glide-loop reference "
+          f"(R, ratio): {ratios}")
     return dict(emissions=emissions, ratios=ratios, broken=broken, absorbed=st.totals.absorbed)
 
 
 @pytest.mark.long
 def test_the_emission_example_emits_loops_at_a_steady_period(emission_run):
     """The source emits at least three loops, and the time between emissions is steady to
-    10 % (issue 18; measured on the AMD Zen 5: pinch-offs at t = 2528, 5988, 9412, 12748,
-    periods 3460, 3424, 3336).  The sink 4 L from the source absorbs each emitted loop
+    10 % (issue 18; measured on the AMD Zen 5: pinch-offs at t = 2528, 6112, 9612, 13128,
+    periods 3584, 3500, 3516).  The sink 4 L from the source absorbs each emitted loop
     before the next one pinches off, so every emission after the first starts from the same
     state: the re-formed source with one emitted loop round it.  Every step: the content
     within the gamma_n bound per step, the weak closedness at round-off, no content lost."""
@@ -266,9 +279,10 @@ def test_the_emitted_loops_expand_as_glide_loops(emission_run):
     """The emitted loops expand as the glide-loop test predicts (1 % for an isolated circle),
     to within 2 %: the loop is not a circle (its side next to the source is flattened) and
     feels the source's field (session 13: 0.969 at R = 67 a, 0.994-1.002 at R = 88-107 a).
-    Measured (session 17, AMD Zen 5): 1.001, 1.003, 0.980, 0.993, 1.001, 0.999 at R = 92-108
-    a; before a removed bridge went to the line it closes, the second loop left its pinch-off
-    open by its bridge (1-1.7 a, the piece drifting behind it) and gave 0.979 and 0.957."""
+    Measured (session 18, AMD Zen 5, the lines closed on themselves): 1.002, 1.002, 1.003,
+    1.002, 0.999, 1.002 at R = 92-108 a (session 17: 1.001, 1.003, 0.980, 0.993, 1.001,
+    0.999; before a removed bridge went to the line it closes, the second loop left its
+    pinch-off open by its bridge, 1-1.7 a, and gave 0.979 and 0.957)."""
     ratios, emissions = emission_run["ratios"], emission_run["emissions"]
     assert len(ratios) >= 2 * (len(emissions) - 1)
     assert all(abs(r - 1.0) < 0.02 for _, r in ratios), ratios

@@ -652,3 +652,59 @@ def test_line_free_frank_read_source_bows_past_the_semicircle_with_the_map_held_
     rad = (L * L / 4 + h * h) / (2 * h)  # the arc through the pins with sagitta h
     half = math.pi - math.asin(L / (2 * rad))  # past the semicircle: the larger segment
     assert area > rad * rad * (half - math.sin(half) * math.cos(half))
+
+
+def test_close_lines_closes_two_lines_open_by_opposite_amounts_and_keeps_the_content():
+    """core.lines.remesh.close_lines after a reconnection: two loops of one Burgers vector
+    open by opposite amounts (the bridges' chords against the lines' elements) are each closed
+    to round-off, the content kept to round-off; a pinned monopole, a monopole in no line and
+    a closed loop of another Burgers vector are not changed, and the change is the least one
+    in the length-weighted metric (proportional to each monopole's length)."""
+    from monge.core.lines.remesh import close_lines
+
+    x1, b1, xi1 = circular_loop([0, 0, 0], [0, 0, 1], 10.0, [1.0, 0, 0], 60)
+    x2, b2, xi2 = circular_loop([30, 0, 0], [0, 0, 1], 5.0, [1.0, 0, 0], 30)
+    x3, b3, xi3 = circular_loop([0, 30, 0], [0, 0, 1], 5.0, [0.0, 1.0, 0], 30)
+    gap = np.array([0.3, -0.2, 0.0])
+    xi1, xi2 = xi1.copy(), xi2.copy()
+    xi1[7] += gap  # the loop is open by +gap, the other by -gap: the sum is still closed
+    xi2[3] -= gap
+    loose = (np.array([[50.0, 0, 0]]), np.array([[1.0, 0, 0]]), np.array([[0.0, 0.4, 0]]))
+    x = np.vstack([x1, x2, x3, loose[0]])
+    b = np.vstack([b1, b2, b3, loose[1]])
+    xi = np.vstack([xi1, xi2, xi3, loose[2]])
+    lab = np.concatenate([np.zeros(60, np.int64), np.ones(30, np.int64),
+                          np.full(30, 2, np.int64), [-1]])
+    held = np.zeros(x.shape[0], bool)
+    held[5] = True
+    new, widest = close_lines(xi, b, lab, held)
+    tol = 8 * content_roundoff(b, xi)
+    np.testing.assert_allclose(widest, np.linalg.norm(gap), rtol=1e-12)
+    np.testing.assert_allclose(b.T @ new, b.T @ xi, rtol=0, atol=tol)
+    for k in range(3):
+        assert np.linalg.norm(new[lab == k].sum(axis=0)) < tol
+    assert new[5].tolist() == xi[5].tolist() and new[120].tolist() == xi[120].tolist()
+    np.testing.assert_array_equal(new[90:120], xi[90:120])
+    # the least change: dxi_a = -c |xi_a| / L over the free monopoles of the line
+    free = np.flatnonzero((lab == 0) & ~held)
+    length = np.linalg.norm(xi[free], axis=1)
+    np.testing.assert_allclose(new[free] - xi[free],
+                               -np.outer(length / length.sum(), gap), rtol=0, atol=tol)
+
+
+def test_close_lines_leaves_a_piece_out_of_order_as_it_is():
+    """A three-monopole cycle open by much of its length is a piece out of order at a cusp,
+    not a line with a discretisation error: close_lines leaves it, and so the loop that holds
+    its balance (alone, it cannot be closed without changing the content) is left too."""
+    from monge.core.lines.remesh import MAX_CLOSING, close_lines
+
+    x, b, xi = circular_loop([0, 0, 0], [0, 0, 1], 10.0, [1.0, 0, 0], 60)
+    xi = xi.copy()
+    piece = np.array([[0.3, 0.0, 0.0], [0.0, 0.3, 0.0], [-0.1, -0.1, 0.0]])
+    assert np.linalg.norm(piece.sum(axis=0)) > MAX_CLOSING * np.linalg.norm(piece, axis=1).sum()
+    xi[0] -= piece.sum(axis=0)  # the loop holds the piece's balance
+    xi = np.vstack([xi, piece])
+    b = np.vstack([b, np.tile(b[0], (3, 1))])
+    lab = np.concatenate([np.zeros(60, np.int64), np.ones(3, np.int64)])
+    new, _ = close_lines(xi, b, lab, np.zeros(63, bool), rtol=1e-10)
+    np.testing.assert_array_equal(new, xi)

@@ -49,6 +49,7 @@ from monge.core.lines.stencil import (
     multiplicity_classes,
     push_forward,
     unit_rows,
+    wildest_row,
 )
 
 __all__ = [
@@ -68,6 +69,7 @@ __all__ = [
     "regular_nodes",
     "remesh",
     "respace",
+    "wildest_row",
     "select_nodes",
     "straight_chain",
     "unit",

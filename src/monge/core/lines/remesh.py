@@ -24,8 +24,12 @@ from monge.core.lines.order import line_order
 from monge.core.lines.stencil import multiplicity_classes, unit_rows
 from monge.core.neighbors import range_search
 
-__all__ = ["RemeshStats", "drop_lines", "remesh"]
+__all__ = ["RemeshStats", "close_lines", "drop_lines", "remesh"]
 
+# close_lines closes a line open by at most this fraction of its free length (each element then
+# turns by at most ~3 degrees; the emitted loops of examples/frank_read_emission.toml are open
+# by 4e-3 of it at their pinch-offs)
+MAX_CLOSING = 0.05
 MAX_SPLIT_ROUNDS = 20  # a monopole longer than 2^20 max_spacing is not split to the end
 
 
@@ -217,6 +221,67 @@ def drop_lines(x, b, xi, arrays, lab, dead, held):
     kept = {k: np.asarray(v)[alive] for k, v in arrays.items()}
     return (x[alive], b[alive], xi[alive], kept, int(dead.sum()),
             float(np.linalg.norm(lost)))
+
+
+def close_lines(xi: np.ndarray, b: np.ndarray, lab: np.ndarray, held: np.ndarray,
+                rtol: float = 0.0) -> tuple[np.ndarray, float]:
+    """Close the open lines (groups of the labels ``lab`` >= 0: cycles of the line order,
+    open where |sum xi| > ``rtol`` x their length) on themselves, keeping each Burgers
+    vector's content; (new xi, the largest |sum xi| of a line before).  ``held``: pinned
+    monopoles (a mask), which are not changed; closed lines are left bitwise as they are.
+
+    Why: a reconnection joins two lines by bridges that are chords between positions
+    (:func:`monge.solvers.dislocations.measure.reconnect`), while the line elements pushed
+    forward along the lines are not exactly the chords between their positions (the map
+    carries x and xi separately, to its truncation error).  Each new line then carries the
+    difference as an open content sum xi, opposite on the two lines that a reconnection
+    joins: on examples/frank_read_emission.toml the emitted loop and the re-formed source
+    were open by 0.07 a after the pinch-off and by 0.9 a after the annihilations at the cusps
+    that followed, a spurious end of each line (a divergence of the current) that the weak
+    closedness cannot see (the stencil's gradients are corrected until it vanishes).
+
+    The correction is the least change in the metric sum_a |dxi_a|^2 / |xi_a| over the free
+    monopoles of a line that closes it: dxi_a = -c_k |xi_a| / L_k, L_k the free length of line
+    k, with c_k = O_k - w_k sum_j O_j (O_k its open content, w_k = L_k / sum_j L_j over the
+    lines of one Burgers vector), so that the corrections sum to zero and the content stays
+    exact (a line open by more than ``MAX_CLOSING`` of its free length is a piece out of
+    order, and is left out); where the lines of a Burgers vector together are closed
+    (sum_j O_j = 0 to round-off, what the transport keeps) each line is closed to round-off;
+    where the balance is held by monopoles in no line (``lab`` < 0, left as they are, as are
+    lines without a free monopole), the open lines share it by their lengths."""
+    xi = np.array(xi, float, copy=True)
+    lab = np.asarray(lab, np.int64)
+    if xi.shape[0] == 0 or not np.any(lab >= 0):
+        return xi, 0.0
+    length = np.linalg.norm(xi, axis=1)
+    cls, _ = multiplicity_classes(b)
+    n = int(lab.max()) + 1
+    inline = lab >= 0
+    free = inline & ~np.asarray(held, bool)
+    widest = 0.0
+    for c in np.unique(cls[inline]):
+        sel = inline & (cls == c)
+        open_ = np.zeros((n, 3))
+        np.add.at(open_, lab[sel], xi[sel])
+        lfree = np.bincount(lab[sel & free], weights=length[sel & free], minlength=n)
+        ltot = np.bincount(lab[sel], weights=length[sel], minlength=n)
+        groups = np.unique(lab[sel])
+        gap = np.linalg.norm(open_[groups], axis=1)
+        # a cycle open by a sizeable part of its length is not a line with a discretisation
+        # error but a piece out of order (two or three monopoles at a cusp, open by 0.9 a):
+        # closing it would turn its elements by tens of degrees
+        groups = groups[(lfree[groups] > 0) & (gap > rtol * ltot[groups])
+                        & (gap <= MAX_CLOSING * lfree[groups])]
+        if groups.size == 0:
+            continue
+        widest = max(widest, float(np.linalg.norm(open_[groups], axis=1).max()))
+        w = lfree[groups] / lfree[groups].sum()
+        corr = np.zeros((n, 3))
+        corr[groups] = open_[groups] - np.outer(w, open_[groups].sum(axis=0))
+        take = np.flatnonzero(sel & free)
+        take = take[np.isin(lab[take], groups)]
+        xi[take] -= corr[lab[take]] * (length[take] / lfree[lab[take]])[:, None]
+    return xi, widest
 
 
 def _closing_group(open_, cand, total) -> int | None:

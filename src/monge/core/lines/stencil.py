@@ -98,6 +98,35 @@ class NodelessMonopole(NumericalError):
         self.index = index
 
 
+WILD_ROW = 1e3
+# a class of monopoles is a closed line where |sum xi| <= CLOSED_RTOL x its length: its columns
+# are then closed by the stencil (a line open by more is not, and its content is not kept)
+CLOSED_RTOL = 1e-10
+
+
+def wildest_row(stencil: LineStencil, x: np.ndarray, xi: np.ndarray,
+                limit: float = WILD_ROW) -> int | None:
+    """The row of ``stencil`` whose closure went wild, or None: the largest term
+    |W_ac| |x_c - x_a| / |xi_a| of a row, where it exceeds ``limit``.
+
+    The terms of a consistent row sum to xi_a (sum_c W_ac (x_c - x_a) = xi_a), each of the
+    order of |xi_a|: at most 13 on examples/frank_read_emission.toml through its pinch-offs.
+    Where one row cannot be made consistent with its nodes (the first free monopole past a
+    pin, its element across the line through the positions, with only the pins and two
+    nodes 9 a away in its cone), the least-change closure of its class goes nearly singular
+    and every row of the class takes terms of 1e3-1e6 (measured: 1.6e6 at t = 9 476, the
+    whole source's map then reversing line elements at any step size)."""
+    W = stencil.W.tocsr()
+    if W.nnz == 0:
+        return None
+    rows = np.repeat(np.arange(W.shape[0]), np.diff(W.indptr))
+    d = np.linalg.norm(x[stencil.nodes[W.indices]] - x[rows], axis=1)
+    term = np.abs(W.data) * d / np.maximum(np.linalg.norm(xi[rows], axis=1),
+                                           np.finfo(float).tiny)
+    k = int(np.argmax(term))
+    return int(rows[k]) if term[k] > limit else None
+
+
 @dataclass(frozen=True)
 class LineStencil:
     """The transport operator of one configuration.
@@ -684,7 +713,7 @@ def _closed_classes(cls, xi, length, fx) -> np.ndarray:
     closed = np.zeros(ncls, dtype=bool)
     for c in range(ncls):
         sel = cls == c
-        closed[c] = np.linalg.norm(xi[sel].sum(axis=0)) <= 1e-10 * length[sel].sum()
+        closed[c] = np.linalg.norm(xi[sel].sum(axis=0)) <= CLOSED_RTOL * length[sel].sum()
     if np.any(fx):
         for c in np.unique(cls[fx]):
             closed[c] = True

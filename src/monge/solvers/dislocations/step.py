@@ -26,8 +26,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from monge.core.lines import NodelessMonopole, cycles, line_order, push_forward, remesh, respace
-from monge.core.lines.remesh import drop_lines
+from monge.core.lines import (
+    NodelessMonopole,
+    cycles,
+    line_order,
+    push_forward,
+    remesh,
+    respace,
+    wildest_row,
+)
+from monge.core.lines.remesh import close_lines, drop_lines
+from monge.core.lines.stencil import CLOSED_RTOL
 from monge.core.threads import threads_for
 from monge.errors import NumericalError
 from monge.solvers.dislocations import measure
@@ -163,7 +172,9 @@ def _respace(model: Model, st: State, x, b, xi, arrays):
 
 def remesh_lines(model: Model, st: State) -> State:
     """Re-space stretched lines, then split long, merge short and remove collapsed monopoles
-    (:mod:`monge.core.lines.respace`, :mod:`monge.core.lines.remesh`; docs/theory.md §6.9)."""
+    (:mod:`monge.core.lines.respace`, :mod:`monge.core.lines.remesh`; docs/theory.md §6.9);
+    with ``transport.reconnect``, annihilate opposite monopoles that meet, remove the debris
+    and close the lines left open (:func:`monge.core.lines.remesh.close_lines`)."""
     tr = model.case.transport
     if not tr.remesh:
         return st
@@ -189,7 +200,15 @@ def remesh_lines(model: Model, st: State) -> State:
         # after the splits and merges: a merge next to the bridges can close a piece of two
         # or three monopoles on itself (examples/dipole_annihilation.toml, line-based)
         x, b, xi, arrays, debris, lost = _remove_debris(x, b, xi, arrays, tr)
-    if stats.splits == stats.merges == stats.removed == respaced == annihilated == 0:
+    closed = 0.0
+    if tr.reconnect:
+        # the bridges are chords between positions, the lines' elements are not quite: the
+        # lines a reconnection joined are open by opposite amounts until closed here (also
+        # where a stretch whose order was lost for a while joins its line again)
+        xi, closed = close_lines(xi, b, _line_labels(x, b, xi, arrays), arrays["pinned"],
+                                 rtol=CLOSED_RTOL)
+    if (stats.splits == stats.merges == stats.removed == respaced == annihilated == 0
+            and closed == 0.0):
         return st
     totals = totals.add(splits=stats.splits, merges=stats.merges,
                         removed=stats.removed + debris,
@@ -279,10 +298,13 @@ def retransport(model: Model, st: State) -> State:
     """New transport nodes along the lines (keeping the previous ones where they fit) and the
     line stencil of the configuration (docs/theory.md §6.4, §6.9)."""
     node = transport_nodes(model, st.x, st.xi, st.line, st.b, st.pinned, st.node)
+    line = st.line
+    tr = model.case.transport
+    if tr.reconnect and tr.scheme == "line-based":
+        line = _cycle_lines(st)
     for _ in range(MAX_LONE_NODES):
         try:
-            stencil = transport_stencil(model, st.x, st.b, st.xi, node, st.pinned, st.line)
-            break
+            stencil = transport_stencil(model, st.x, st.b, st.xi, node, st.pinned, line)
         except NodelessMonopole as exc:
             # a monopole left alone beyond the support of every node of its line (a stray
             # one behind the cusp of a loop that a source has just emitted) is its own node
@@ -290,13 +312,52 @@ def retransport(model: Model, st: State) -> State:
                 raise
             node = node.copy()
             node[exc.index] = True
+            continue
+        # a row that its nodes cannot make consistent (core.lines.wildest_row: the first
+        # free monopole past a pin, its element across the line) is its own node too
+        wild = wildest_row(stencil, st.x, st.xi)
+        if wild is None or node[wild]:
+            break
+        node = node.copy()
+        node[wild] = True
     else:
         raise NumericalError(f"more than {MAX_LONE_NODES} monopoles with no transport node "
-                             "within their support")
+                             "within their support, or whose stencil row cannot be made "
+                             "consistent")
     st = replace(st, node=node, stencil=stencil)
     if st.stencil.shape != model.case.transport.shape:
         st = replace(st, totals=st.totals.add(stencil_fallbacks=1))
     return st
+
+
+def _cycle_lines(st: State) -> np.ndarray:
+    """The lines the stencil closes on their own: each cycle of the line order where every
+    monopole of its ``State.line`` label lies on a cycle, else the label as it is.  A
+    reconnection leaves ``State.line`` as it was (the Frank-Read source and the loop it emits
+    are one label, so that a later annihilation between them can still be ordered across its
+    bridges), but closing their columns together let content flow between the two through
+    shared nodes while they were near (examples/frank_read_emission.toml: 0.36 a of open
+    content on each, 170 time units after the pinch-off, with the lines closed at it)."""
+    succ = line_order(st.x, st.xi, st.b, st.line, st.pinned)
+    found, _ = cycles(succ)
+    cyc = np.full(st.x.shape[0], -1, np.int64)
+    for k, c in enumerate(found):
+        cyc[c] = k
+    line = np.asarray(st.line, np.int64)
+    # a label with a monopole on no cycle keeps its members together (the order is lost
+    # there for now, and may come back), and so does one with an open cycle: a class of the
+    # stencil that is not a closed line has no column conditions, and its content is not
+    # kept (a loop open by 1.5 a, its balance on three monopoles out of order, drifted by
+    # 7.8 a in 400 time units)
+    length = np.linalg.norm(st.xi, axis=1)
+    keep = set(np.unique(line[cyc < 0]).tolist())
+    for c in found:
+        if (not st.pinned[c].any() and np.linalg.norm(st.xi[c].sum(axis=0))
+                > CLOSED_RTOL * length[c].sum()):
+            keep.add(int(line[c[0]]))
+    cyc[np.isin(line, list(keep))] = -1
+    _, fine = np.unique(np.stack([line, cyc], axis=1), axis=0, return_inverse=True)
+    return fine.reshape(-1)
 
 
 def _accept(model: Model, st: State, inc: Increment, h: float, substep: bool) -> State:
