@@ -219,10 +219,9 @@ def emission_run():
             return None
         c = max(loops, key=len)
         area = 0.5 * abs(np.cross(st.x[c], st.xi[c]).sum(axis=0)[2])
-        # reported, not asserted: the emitted loop is closed to ~1e-12 at most probes, but
-        # open by up to 0.28 a while a stray monopole holds its balance (docs/dislocations.md
-        # "Each line closed on itself")
-        gaps.append(float(np.linalg.norm(st.xi[c].sum(axis=0))))
+        # the emitted loop closed on itself (core.lines.remesh.close_lines)
+        gaps.append((st.t, float(np.linalg.norm(st.xi[c].sum(axis=0))),
+                     (st.step + 1) * content_roundoff(st.b, st.xi)))
         return area, float(np.linalg.norm(st.xi[c], axis=1).sum())
 
     emissions, h_prev, ratios, probe, broken, widest, gaps = [], 0.0, [], None, [], 0.0, []
@@ -252,17 +251,19 @@ def emission_run():
             ratios.append((R, v / ((tau + f_self(R)) / m.drag)))
             probe = None
     print(f"emissions at t = {emissions}, drift {d['burgers_content_drift']:.2e}, largest "
-          f"open content {widest:.2e}, emitted loops open by {gaps}; emitted loop velocity "
+          f"open content {widest:.2e}, emitted loops open by {[g for _, g, _ in gaps]}; "
+          f"emitted loop velocity "
           f"/ glide-loop reference "
           f"(R, ratio): {ratios}")
-    return dict(emissions=emissions, ratios=ratios, broken=broken, absorbed=st.totals.absorbed)
+    return dict(emissions=emissions, ratios=ratios, broken=broken, absorbed=st.totals.absorbed,
+                gaps=gaps)
 
 
 @pytest.mark.long
 def test_the_emission_example_emits_loops_at_a_steady_period(emission_run):
     """The source emits at least three loops, and the time between emissions is steady to
-    10 % (issue 18; measured on the AMD Zen 5: pinch-offs at t = 2528, 6112, 9612, 13128,
-    periods 3584, 3500, 3516).  The sink 4 L from the source absorbs each emitted loop
+    10 % (issue 18; measured on the AMD Zen 5: pinch-offs at t = 2528, 6124, 9524, 12852,
+    periods 3596, 3400, 3328).  The sink 4 L from the source absorbs each emitted loop
     before the next one pinches off, so every emission after the first starts from the same
     state: the re-formed source with one emitted loop round it.  Every step: the content
     within the gamma_n bound per step, the weak closedness at round-off, no content lost."""
@@ -279,13 +280,16 @@ def test_the_emitted_loops_expand_as_glide_loops(emission_run):
     """The emitted loops expand as the glide-loop test predicts (1 % for an isolated circle),
     to within 2 %: the loop is not a circle (its side next to the source is flattened) and
     feels the source's field (session 13: 0.969 at R = 67 a, 0.994-1.002 at R = 88-107 a).
-    Measured (session 18, AMD Zen 5, the lines closed on themselves): 1.002, 1.002, 1.003,
-    1.002, 0.999, 1.002 at R = 92-108 a (session 17: 1.001, 1.003, 0.980, 0.993, 1.001,
+    Measured (session 18, AMD Zen 5, the lines closed on themselves): 1.002, 1.002, 1.000,
+    1.000, 1.002, 1.002 at R = 92-108 a (session 17: 1.001, 1.003, 0.980, 0.993, 1.001,
     0.999; before a removed bridge went to the line it closes, the second loop left its
     pinch-off open by its bridge, 1-1.7 a, and gave 0.979 and 0.957)."""
     ratios, emissions = emission_run["ratios"], emission_run["emissions"]
     assert len(ratios) >= 2 * (len(emissions) - 1)
     assert all(abs(r - 1.0) < 0.02 for _, r in ratios), ratios
+    # and each emitted loop is a closed line at every probe, to the content's round-off
+    # (measured: at most 2.4e-12; 0.1-1.1 a before session 18)
+    assert all(gap <= bound for _, gap, bound in emission_run["gaps"]), emission_run["gaps"]
 
 
 def test_line_order_links_a_source_to_its_pins_across_a_drifted_first_monopole():

@@ -205,8 +205,15 @@ def remesh_lines(model: Model, st: State) -> State:
         # the bridges are chords between positions, the lines' elements are not quite: the
         # lines a reconnection joined are open by opposite amounts until closed here (also
         # where a stretch whose order was lost for a while joins its line again)
-        xi, closed = close_lines(xi, b, _line_labels(x, b, xi, arrays), arrays["pinned"],
-                                 rtol=CLOSED_RTOL)
+        labels = _line_labels(x, b, xi, arrays)
+        xi, closed = close_lines(xi, b, labels, arrays["pinned"], rtol=CLOSED_RTOL)
+        if closed and close_lines(xi, b, labels, arrays["pinned"], rtol=CLOSED_RTOL)[1] > 0:
+            # a line stays open: its balance is on debris (strays, pieces out of order)
+            x, b, xi, arrays, n, gone = _remove_debris(x, b, xi, arrays, tr)
+            if n:
+                debris, lost = debris + n, lost + gone
+                xi, _ = close_lines(xi, b, _line_labels(x, b, xi, arrays), arrays["pinned"],
+                                    rtol=CLOSED_RTOL)
     if (stats.splits == stats.merges == stats.removed == respaced == annihilated == 0
             and closed == 0.0):
         return st
