@@ -270,11 +270,12 @@ def close_lines(xi: np.ndarray, b: np.ndarray, lab: np.ndarray, held: np.ndarray
         # a cycle open by a sizeable part of its length is not a line with a discretisation
         # error but a piece out of order (two or three monopoles at a cusp, open by 0.9 a):
         # closing it would turn its elements by tens of degrees
-        groups = groups[(lfree[groups] > 0) & (gap > rtol * ltot[groups])
-                        & (gap <= MAX_CLOSING * lfree[groups])]
+        keep = ((lfree[groups] > 0) & (gap > rtol * ltot[groups])
+                & (gap <= MAX_CLOSING * lfree[groups]))
+        groups, gap = groups[keep], gap[keep]
         if groups.size == 0:
             continue
-        widest = max(widest, float(np.linalg.norm(open_[groups], axis=1).max()))
+        widest = max(widest, float(gap.max()))
         w = lfree[groups] / lfree[groups].sum()
         corr = np.zeros((n, 3))
         corr[groups] = open_[groups] - np.outer(w, open_[groups].sum(axis=0))

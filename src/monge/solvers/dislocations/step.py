@@ -234,14 +234,21 @@ def _remove_debris(x, b, xi, arrays, tr):
                                     2.0 * tr.max_spacing, labels=labels)
 
 
-def _line_labels(x, b, xi, arrays) -> np.ndarray:
-    """The lines of the line-based scheme as labels: one per cycle of the recovered order and
-    one per single monopole linked to nothing, -1 on the rest (open pieces)."""
-    succ = line_order(x, xi, b, arrays["line"], arrays["pinned"])
+def _cycle_labels(x, b, xi, line, pinned):
+    """The cycles of the recovered line order: (the cycle each monopole lies on, -1 off the
+    cycles; the successors; the cycles)."""
+    succ = line_order(x, xi, b, line, pinned)
     found, _ = cycles(succ)
     labels = np.full(x.shape[0], -1, np.int64)
     for k, cyc in enumerate(found):
         labels[cyc] = k
+    return labels, succ, found
+
+
+def _line_labels(x, b, xi, arrays) -> np.ndarray:
+    """The lines of the line-based scheme as labels: one per cycle of the recovered order and
+    one per single monopole linked to nothing, -1 on the rest (open pieces)."""
+    labels, succ, found = _cycle_labels(x, b, xi, arrays["line"], arrays["pinned"])
     pred = np.zeros(x.shape[0], bool)
     pred[succ[succ >= 0]] = True
     alone = np.flatnonzero((succ < 0) & ~pred)
@@ -345,11 +352,7 @@ def _cycle_lines(st: State) -> np.ndarray:
     bridges), but closing their columns together let content flow between the two through
     shared nodes while they were near (examples/frank_read_emission.toml: 0.36 a of open
     content on each, 170 time units after the pinch-off, with the lines closed at it)."""
-    succ = line_order(st.x, st.xi, st.b, st.line, st.pinned)
-    found, _ = cycles(succ)
-    cyc = np.full(st.x.shape[0], -1, np.int64)
-    for k, c in enumerate(found):
-        cyc[c] = k
+    cyc, _, found = _cycle_labels(st.x, st.b, st.xi, st.line, st.pinned)
     line = np.asarray(st.line, np.int64)
     # a label with a monopole on no cycle keeps its members together (the order is lost
     # there for now, and may come back), and so does one with an open cycle: a class of the
