@@ -90,7 +90,10 @@ import _machine  # noqa: E402
 import monge.solvers.dislocations as dd  # noqa: E402
 from monge.case import load_case  # noqa: E402
 from monge.errors import NumericalError  # noqa: E402
-from monge.verification.dislocations import frank_read_activation_stress  # noqa: E402
+from monge.verification.dislocations import (  # noqa: E402
+    SourceActivation,
+    frank_read_activation_stress,
+)
 
 L = 40.0
 MAT = {"shear_modulus": 1.0, "poisson_ratio": 0.3, "core_radius": 1.0, "drag": 1.0}
@@ -99,21 +102,10 @@ MOBILITY = 1.0 / MAT["drag"]
 SPACINGS = {  # name: (source monopoles, [transport] keys)
     "0.68": (53, {}),
     "0.5": (80, {"max_spacing": 0.6, "min_spacing": 0.2, "target_spacing": 0.4}),
+    "0.4": (100, {"max_spacing": 0.48, "min_spacing": 0.16, "target_spacing": 0.32}),
 }
-ACTIVE_H = 0.6  # x L: past the semicircle and any stable sagitta
-REST_H = 0.5  # x L
-# x M tau b: the apex of a line bowing out between its pins glides slower than a straight free
-# dislocation under tau, M tau b: its own line (convex there) and the pinned sides (measured:
-# sigma_yz 0.09-0.17 tau_HL against the applied stress at h = 0.1-0.8 L) both hold it back;
-# faster (by a margin for the discrete line) is a numerical runaway, not an activation
-RUNAWAY = 1.5
-# at rest: the apex speed fell at each of the last SMOOTH_STEPS steps, by less than half each
-# time.  A line relaxing to an equilibrium decays smoothly: its slowest mode has a relaxation
-# time ~ B L^2 / (pi^2 T) ~ 500 (T the line tension, ~0.3 mu b^2), many steps of dt <= 60;
-# an apex that stops within a step or two is held by something else (measured: the line-free
-# source at 0.5 a, 0.95 tau_HL, 1.8e-2 -> 7.9e-4 M tau b in three steps while the monopoles
-# next to the pins sped up to 0.64 M tau b in substeps)
-SMOOTH_STEPS = 5
+ACTIVE_H, REST_H = SourceActivation.ACTIVE_H, SourceActivation.REST_H  # x L
+RUNAWAY, SMOOTH_STEPS = SourceActivation.RUNAWAY, SourceActivation.SMOOTH_STEPS
 PATCH = "+patch-collapse"  # the code tag of runs with --patch-collapse
 CRITERION = 3  # logged with each run; runs of an earlier "at rest" rule are not reused (the
 # "activated" rule has not changed since the first logged runs, which carry no number)
@@ -132,25 +124,20 @@ def code_hash() -> str:
     return h.hexdigest()[:12]
 
 
-def source_case(scheme: str, factor: float, spacing: str) -> dict:
+def source_case(scheme: str, factor: float, spacing: str, support: float | None = None,
+                resync: float = 0.0) -> dict:
     monopoles, extra = SPACINGS[spacing]
     transport = {"scheme": scheme, "max_step": 1.0, **extra}
+    if support is not None:
+        transport["support"] = support
+    if resync:
+        transport["resync"] = resync
     return {"problem": "dislocations", "material": dict(MAT),
             "loops": [{"kind": "frank-read", "length": L, "normal": [0, 0, 1.0],
                        "direction": [0, 1.0, 0], "burgers": [0, 1.0, 0],
                        "monopoles": monopoles}],
             "loading": {"stress": [0, 0, 0, -factor * TAU_HL, 0, 0]}, "transport": transport,
             "time": {"end": 1e9, "dt": 1.0}, "output": {"vtk": False, "plot": False}}
-
-
-def apex(st) -> tuple[float, float]:
-    """(h, v) of the free monopole farthest from the pin segment (0, -+L/2, 0)."""
-    free = np.flatnonzero(~st.pinned)
-    p = st.x[free]
-    y = np.clip(p[:, 1], -0.5 * L, 0.5 * L)
-    d = np.sqrt(p[:, 0] ** 2 + (p[:, 1] - y) ** 2 + p[:, 2] ** 2)
-    k = int(np.argmax(d))
-    return float(d[k]), float(np.linalg.norm(st.velocity[free[k]]))
 
 
 class _WallTime(Exception):
@@ -163,17 +150,15 @@ def _wall_time(signum, frame):
 
 def run_source(scheme: str, factor: float, spacing: str = "0.68", rest_fraction: float = 1e-3,
                max_steps: int = 400, max_wall: float = 170.0, trace: int = 0,
-               dt_max: float = 60.0) -> dict:
-    """One run to its verdict by the apex criterion (module docstring)."""
+               dt_max: float = 60.0, support: float | None = None, resync: float = 0.0) -> dict:
+    """One run to its verdict by the apex criterion (module docstring); ``support`` and
+    ``resync`` set those keys of ``[transport]`` (line-free)."""
     tau = factor * TAU_HL
     vref = MOBILITY * tau  # M tau b, b = 1
-    model, st = dd.init(load_case(source_case(scheme, factor, spacing)))
+    model, st = dd.init(load_case(source_case(scheme, factor, spacing, support, resync)))
     t0 = time.perf_counter()
-    vmax, v_prev, h_prev, rate = tau, math.inf, 0.0, math.inf
-    ratios = []  # v / v_prev of the last steps
-    verdict, h, v, h_end, lam = "undecided", 0.0, math.inf, math.nan, math.nan
-    v_min, h_at_min = math.inf, math.nan
-    n = 0
+    watch = SourceActivation(((0, -0.5 * L, 0), (0, 0.5 * L, 0)), vref, rest_fraction)
+    vmax, verdict = tau, "undecided"
     # a step in substeps can take minutes: the wall limit interrupts it (the state is that of
     # the last completed step)
     old = signal.signal(signal.SIGALRM, _wall_time)
@@ -186,43 +171,29 @@ def run_source(scheme: str, factor: float, spacing: str = "0.68", rest_fraction:
             except NumericalError as exc:
                 verdict = f"failed ({str(exc)[:60]})"
                 break
-            free = ~st.pinned
-            vmax = float(np.max(np.linalg.norm(st.velocity[free], axis=1)))
-            h, v = apex(st)
-            rate, h_prev = (h - h_prev) / dt, h
-            ratios = (ratios + [v / v_prev])[-SMOOTH_STEPS:]
-            if v < v_min:
-                v_min, h_at_min = v, h
+            vmax = float(np.max(np.linalg.norm(st.velocity[~st.pinned], axis=1)))
+            done = watch.observe(st.x, st.velocity, st.pinned, dt)
             if trace and n % trace == 0:
-                print(f"    step {n:4d} dt {dt:6.2f} h {h / L:.4f} L  apex v {v / vref:.3e}  "
-                      f"dh/dt {rate / vref:.3e}  v_max {vmax / vref:.3e} M tau b", flush=True)
-            if v > RUNAWAY * vref:
-                verdict = "runaway"
+                print(f"    step {n:4d} dt {dt:6.2f} h {watch.h / L:.4f} L  apex v "
+                      f"{watch.v / vref:.3e}  dh/dt {watch.rate / vref:.3e}  v_max "
+                      f"{vmax / vref:.3e} M tau b", flush=True)
+            if done:
+                verdict = done
                 break
-            if h >= ACTIVE_H * L and v > v_prev:
-                verdict = "activated"
-                break
-            smooth = len(ratios) == SMOOTH_STEPS and all(0.5 < q < 1.0 for q in ratios)
-            if h < REST_H * L and max(v, rate) < rest_fraction * vref and smooth:
-                lam = math.log(v_prev / v) / dt
-                h_end = h + v / lam
-                if h_end < REST_H * L:
-                    verdict = "at rest"
-                    break
-            v_prev = v
     except _WallTime:
         pass
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
     d = dd.diagnostics(model, st)
-    return {"scheme": scheme, "spacing": spacing, "factor": round(factor, 6), "dt_max": dt_max,
+    return {"scheme": scheme, "spacing": spacing, "support": support, "resync": resync,
+            "factor": round(factor, 6), "dt_max": dt_max,
             "criterion": CRITERION,
             "rest_fraction": rest_fraction, "verdict": verdict, "steps": int(st.step),
-            "t": float(st.t), "h_over_L": h / L, "v_over_Mtaub": v / vref,
-            "h_end_over_L": h_end / L, "dhdt_over_Mtaub": rate / vref,
-            "vmin_over_Mtaub": v_min / vref,
-            "h_at_vmin_over_L": h_at_min / L, "substeps": int(d["substeps"]),
+            "t": float(st.t), "h_over_L": watch.h / L, "v_over_Mtaub": watch.v / vref,
+            "h_end_over_L": watch.h_end / L, "dhdt_over_Mtaub": watch.rate / vref,
+            "vmin_over_Mtaub": watch.v_min / vref,
+            "h_at_vmin_over_L": watch.h_at_min / L, "substeps": int(d["substeps"]),
             "monopoles": int(st.x.shape[0]), "removed": int(st.totals.removed),
             "drift": float(d["burgers_content_drift"]),
             "closedness": float(d["closedness_residual"]),
@@ -239,7 +210,8 @@ def read_log(path: str | None) -> list[dict]:
 def key(r: dict, ignore_code: bool = False) -> tuple:
     """What a logged run must share with this command to be reused: scheme, spacing,
     criterion, step rule and code (with ``ignore_code``: only whether it ran with the patch)."""
-    return (r["scheme"], r["spacing"], r["rest_fraction"], r.get("dt_max", 60.0),
+    return (r["scheme"], r["spacing"], r.get("support"), r.get("resync", 0.0),
+            r["rest_fraction"], r.get("dt_max", 60.0),
             r["code"].endswith(PATCH) if ignore_code else r["code"])
 
 
@@ -263,7 +235,9 @@ def bracket(verdicts: dict) -> tuple[float, float]:
 
 
 def print_run(r: dict) -> None:
-    print(f"  {r['scheme']:10s} spacing {r['spacing']:4s} tau = {r['factor']:.4f} tau_HL: "
+    extra = "" if r.get("support") is None else f" support {r['support']:g}"
+    extra += f" resync {r['resync']:g}" if r.get("resync") else ""
+    print(f"  {r['scheme']:10s} spacing {r['spacing']:4s}{extra} tau = {r['factor']:.4f} tau_HL: "
           f"{r['verdict']:9s} steps {r['steps']:4d} (t = {r['t']:8.1f}, {r['substeps']} "
           f"substeps), h = {r['h_over_L']:.3f} L, apex v = {r['v_over_Mtaub']:.2e} M tau b "
           f"(h_end {r['h_end_over_L']:.3f} L; bottleneck v {r['vmin_over_Mtaub']:.2e} at "
@@ -282,6 +256,12 @@ def main(argv=None) -> int:
     ap.add_argument("--bracket-line-free", default="1.00,1.06")
     ap.add_argument("--width", type=float, default=0.01)
     ap.add_argument("--spacing", default="0.68", choices=sorted(SPACINGS))
+    ap.add_argument("--spacing-line-free", default=None, choices=sorted(SPACINGS),
+                    help="the line-free scheme's spacing (default: --spacing)")
+    ap.add_argument("--support", type=float, default=None,
+                    help="line-free: transport.support (default: the solver's)")
+    ap.add_argument("--resync", type=float, default=0.0,
+                    help="line-free: transport.resync (default 0: off)")
     ap.add_argument("--rest-fraction", type=float, default=1e-3)
     ap.add_argument("--max-steps", type=int, default=400)
     ap.add_argument("--max-wall", type=float, default=170.0,
@@ -311,14 +291,20 @@ def main(argv=None) -> int:
     def tag(scheme: str) -> str:
         return patch if scheme == "line-free" else ""
 
+    def opts(scheme: str) -> tuple:  # (spacing, support, resync) of a scheme's runs
+        if scheme == "line-free":
+            return args.spacing_line_free or args.spacing, args.support, args.resync
+        return args.spacing, None, 0.0
+
     def mykey(scheme: str) -> tuple:  # the code as it is now (another engineer may edit it)
-        return (scheme, args.spacing, args.rest_fraction, args.dt_max,
+        return (scheme, *opts(scheme), args.rest_fraction, args.dt_max,
                 bool(tag(scheme)) if args.ignore_code else code_hash() + tag(scheme))
 
     def one(scheme: str, factor: float) -> dict:
         runs_left[0] -= 1
-        r = run_source(scheme, factor, args.spacing, args.rest_fraction, args.max_steps,
-                       args.max_wall, args.trace, args.dt_max)
+        spacing, support, resync = opts(scheme)
+        r = run_source(scheme, factor, spacing, args.rest_fraction, args.max_steps,
+                       args.max_wall, args.trace, args.dt_max, support, resync)
         r["code"] += tag(scheme)
         print_run(r)
         log.append(r)

@@ -46,6 +46,12 @@ Case keys (every invalid key is a CaseError naming it, exit code 2)::
                  |b1 + b2|^2 < |b1|^2 + |b2|^2 says it lowers the energy),
                  support = 1.25 node_spacing (line-free: the nodal spacing h of the shape
                  functions on the monopoles, support radius h sqrt(-ln tol / gamma)),
+                 resync = 0 (line-free, in [0, 1]: at each remeshing every free monopole
+                 moves, normal to its line element, by this fraction of the way to where
+                 its own line element and its neighbours' place it; the line elements,
+                 and so the content, are untouched; 1 with support = 4.5 core_radius and
+                 max_spacing = 0.48 core_radius holds a pinned source in one piece through
+                 its activation, docs/dislocations.md "Activation stress"),
                  shape = "lme" (line-based default) | "gaussian" (line-free default: the
                  seeds' max-ent Gaussian, defined at every monopole whatever its
                  neighbours), gamma = 1.8, tol = 1e-6,
@@ -203,6 +209,7 @@ class TransportSpec:
     junctions: bool = True
     support: float = 2.5
     reconnect: bool = False
+    resync: float = 0.0
 
     @property
     def topology_changes(self) -> bool:
@@ -438,7 +445,11 @@ def _parse_transport(t: Table, mat: DislocationMaterial) -> TransportSpec:
         junctions=t.boolean("junctions", True),
         reconnect=t.boolean("reconnect", scheme == "line-free"),
         support=t.number("support", support, gt=0),
+        resync=t.number("resync", 0.0, ge=0, le=1),
     )
+    if tr.resync > 0 and scheme != "line-free":
+        raise CaseError(t.k("resync"), "is for transport.scheme = \"line-free\" (the "
+                        "line-based scheme re-spaces its lines along their curve)")
     t.finish()
     return tr
 

@@ -9,7 +9,9 @@ r"""Dislocations against closed-form and quadrature references (docs/theory.md Â
   Weinberger & Bulatov, JMPS 54 (2006) 561; :func:`straight_screw_stress`,
   :func:`straight_edge_stress`);
 - the line-tension estimate of the activation stress of a Frank-Read source (Hirth & Lothe
-  ch. 8, plus the line tension of the core energy; :func:`frank_read_activation_stress`).
+  ch. 8, plus the line tension of the core energy; :func:`frank_read_activation_stress`), and
+  the criterion that decides a source's dynamic activation from its apex, the same on both
+  transport schemes (:class:`SourceActivation`).
 
 They are independent of the monopole sum: the tests and ``examples/prismatic_loop_energy.toml``
 compare the solver's energies, stresses and motions with them.  A dislocation case sets no
@@ -39,6 +41,7 @@ from monge.solvers.dislocations.elasticity import ElasticParams
 from monge.verification.base import no_errors, no_reference
 
 __all__ = [
+    "SourceActivation",
     "content_roundoff",
     "errors",
     "frank_read_activation_stress",
@@ -46,6 +49,7 @@ __all__ = [
     "loop_energy_quadrature",
     "loop_self_force_reference",
     "metrics",
+    "source_apex",
     "source_sagitta",
     "straight_edge_stress",
     "straight_screw_stress",
@@ -283,3 +287,86 @@ def frank_read_activation_stress(length: float, mu: float, nu: float, a: float, 
     return mu * b / (2 * math.pi * (1 - nu) * length) * (
         (1 - nu / 2 * (3 - 4 * cos2)) * math.log(length / a) - 1 + nu / 2) \
         + 2 * core * mu * b / length
+
+
+def source_apex(x, velocity, pinned, pins) -> tuple[float, float]:
+    """(h, v): the sagitta of a pinned source's apex, the free monopole farthest from the
+    segment between its two pins ``pins`` = (p0, p1), and that monopole's glide speed."""
+    p0, p1 = (np.asarray(p, float) for p in pins)
+    seg = p1 - p0
+    free = np.flatnonzero(~np.asarray(pinned, bool))
+    d = np.asarray(x, float)[free] - p0
+    s = np.clip(d @ seg / (seg @ seg), 0.0, 1.0)
+    dist = np.linalg.norm(d - s[:, None] * seg, axis=1)
+    k = int(np.argmax(dist))
+    return float(dist[k]), float(np.linalg.norm(np.asarray(velocity)[free[k]]))
+
+
+class SourceActivation:
+    """Whether a pinned source under a constant stress is *activated*, comes to *rest*, or
+    runs away, decided from its apex step by step (the same rule on both transport schemes:
+    docs/dislocations.md "Activation stress against the line-based scheme").
+
+    ``free_speed`` is M tau b, the speed of a free straight dislocation under the stress.
+
+    - *activated*: h >= ACTIVE_H L (past the critical semicircle r = L/2 and beyond the largest
+      stable sagitta of an arc through the pins) and the apex speed rising;
+    - *at rest*: h < REST_H L, the apex speed v and dh/dt below ``rest_fraction`` M tau b, v
+      falling at each of the last SMOOTH_STEPS steps by less than half each time (a line
+      relaxing to an equilibrium decays smoothly: its slowest mode relaxes over
+      ~ B L^2 / (pi^2 T), many steps; an apex that stops within a step or two is held by
+      something else), and the sagitta it would reach decaying on at its present rate,
+      h + v / lambda, still short of REST_H L.  Just above the threshold the apex passes its
+      bottleneck at about M b (tau - tau_c) (measured 1.5e-3 M tau b at 1.08 tau_HL on the
+      line-based scheme), so an "at rest" can be wrong only within ~ rest_fraction tau of it;
+    - *runaway*: the apex faster than RUNAWAY M tau b.  The apex of a line bowing out between
+      its pins is slower than a free straight dislocation (its own convex line and the pinned
+      sides hold it back), so this is a numerical instability, not an activation.
+
+    >>> w = SourceActivation(((0, -20, 0), (0, 20, 0)), free_speed=1.0)
+    >>> pinned, v = np.array([True, False, True]), np.zeros((3, 3))
+    >>> for h, speed in ((20.0, 0.4), (30.0, 0.5)):  # past 0.6 L = 24 and faster
+    ...     v[1, 0] = speed
+    ...     verdict = w.observe(np.array([[0, -20, 0], [h, 0, 0], [0, 20, 0]]), v, pinned, 1.0)
+    >>> verdict
+    'activated'
+    """
+
+    ACTIVE_H = 0.6
+    REST_H = 0.5
+    RUNAWAY = 1.5
+    SMOOTH_STEPS = 5
+
+    def __init__(self, pins, free_speed: float, rest_fraction: float = 1e-3):
+        self.pins = pins
+        self.length = float(np.linalg.norm(np.subtract(pins[1], pins[0], dtype=float)))
+        self.free_speed = float(free_speed)
+        self.rest_fraction = float(rest_fraction)
+        self.h = 0.0
+        self.v = self.v_prev = math.inf
+        self.rate = 0.0
+        self.ratios: list[float] = []
+        self.v_min, self.h_at_min = math.inf, math.nan
+        self.h_end = math.nan
+        self.verdict: str | None = None
+
+    def observe(self, x, velocity, pinned, dt: float) -> str | None:
+        """Take the state after a step of ``dt``; return the verdict once decided, else None."""
+        h, v = source_apex(x, velocity, pinned, self.pins)
+        self.rate, self.h, self.v_prev, self.v = (h - self.h) / dt, h, self.v, v
+        self.ratios = (self.ratios + [v / self.v_prev])[-self.SMOOTH_STEPS:]
+        if v < self.v_min:
+            self.v_min, self.h_at_min = v, h
+        length, ref = self.length, self.free_speed
+        if v > self.RUNAWAY * ref:
+            self.verdict = "runaway"
+        elif h >= self.ACTIVE_H * length and v > self.v_prev:
+            self.verdict = "activated"
+        elif (h < self.REST_H * length and max(v, self.rate) < self.rest_fraction * ref
+              and len(self.ratios) == self.SMOOTH_STEPS
+              and all(0.5 < q < 1.0 for q in self.ratios)):
+            lam = math.log(self.v_prev / v) / dt
+            self.h_end = h + v / lam
+            if self.h_end < self.REST_H * length:
+                self.verdict = "at rest"
+        return self.verdict

@@ -387,16 +387,6 @@ def test_the_other_corners_of_a_source_keep_it_a_closed_current(monkeypatch, arm
 # the dynamic activation stress by the apex (docs/dislocations.md "Activation stress against
 # the line-based scheme"; benchmarks/bench_frank_read_activation.py)
 # ---------------------------------------------------------------------------------------------
-def _apex(x, pinned):
-    """(index, sagitta) of the free monopole farthest from the pin segment (0, -+L/2, 0)."""
-    free = np.flatnonzero(~pinned)
-    p = x[free]
-    y = np.clip(p[:, 1], -0.5 * L_SRC, 0.5 * L_SRC)
-    d = np.sqrt(p[:, 0] ** 2 + (p[:, 1] - y) ** 2 + p[:, 2] ** 2)
-    k = int(np.argmax(d))
-    return int(free[k]), float(d[k])
-
-
 @pytest.mark.slow  # about 5-10 s on two shared cores (36 steps)
 def test_line_free_source_is_activated_at_1_4_tau_hl_by_its_apex_without_outrunning_free_glide():
     """One side of the line-free bracket of the dynamic activation stress (issue 18): at
@@ -412,6 +402,7 @@ def test_line_free_source_is_activated_at_1_4_tau_hl_by_its_apex_without_outrunn
     the straight line held back only by the pinned sides)."""
     import monge.solvers.dislocations as dd
     from monge.case import load_case
+    from monge.verification.dislocations import source_apex
 
     case, tau = source_case()
     model, st = dd.init(load_case(case))
@@ -420,8 +411,8 @@ def test_line_free_source_is_activated_at_1_4_tau_hl_by_its_apex_without_outrunn
     for _ in range(50):
         st = dd.step(model, st, min(60.0, 0.8 / vmax))
         vmax = float(np.max(np.linalg.norm(st.velocity[~st.pinned], axis=1)))
-        k, h = _apex(st.x, st.pinned)
-        v = float(np.linalg.norm(st.velocity[k]))
+        h, v = source_apex(st.x, st.velocity, st.pinned,
+                           ((0, -0.5 * L_SRC, 0), (0, 0.5 * L_SRC, 0)))
         speeds.append(v / mtaub)
         assert v < mtaub, speeds
         if h >= 0.6 * L_SRC and v > v_prev:

@@ -273,6 +273,8 @@ BCC = {"slip_systems": "bcc-110"}
     ("interactions.leaf=3", "interactions.leaf"),
     ("transport.scheme=\"free\"", "transport.scheme"),
     ("transport.capture_radius=0", "transport.capture_radius"),
+    ("transport.resync=0.5", "transport.resync"),  # the line-based scheme re-spaces instead
+    ("transport.resync=2", "transport.resync"),
     # not a BCC lattice vector: 2 b / a0 = [-0.8, 0.8, 0.8]
     ("loops.0.burgers=[-0.4618802153517006, 0.4618802153517006, 0.4618802153517006]",
      "loops.0.burgers"),

@@ -500,13 +500,6 @@ def _absorb_tiny(x, b, xi, arrays, tiny):
     return x[alive], b[alive], xi[alive], _take(arrays, alive)
 
 
-RESYNC = 0.0  # resync_positions: the rate (0: off) at which each free monopole's position is
-# drawn, normal to its line, to where its line elements and those of its neighbours ahead and
-# behind put it (measured on the 0.4 a source: smooth spirals round the pins to h = 2.74 L at
-# rate 1 with support 4.5 a, torn at 2.83 L; the default tears at 1.56 L; at the default
-# spacing worse; docs/dislocations.md "Pinned lines", "positions drawn back"), for measurements
-
-
 def resync_positions(x, b, xi, pinned, reach, rate):
     """Positions drawn towards consistency with the line elements: the measure's positions and
     line elements are updated by N and by W, which the column closure makes differ where the

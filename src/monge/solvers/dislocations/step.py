@@ -293,9 +293,9 @@ def _remesh_measure(model: Model, st: State) -> State:
     tr = model.case.transport
     arrays = _carried(st)
     x0 = st.x
-    if measure.RESYNC > 0.0:
+    if tr.resync > 0.0:
         x0 = measure.resync_positions(st.x, st.b, st.xi, st.pinned, 2.5 * tr.max_spacing,
-                                      measure.RESYNC)
+                                      tr.resync)
     x, b, xi, arrays, stats = remesh_measure(
         x0, st.b, st.xi, arrays, max_spacing=tr.max_spacing, min_spacing=tr.min_spacing,
         capture=tr.capture_radius, collapse_length=2 * math.pi * tr.collapse_radius,

@@ -1,0 +1,86 @@
+"""The dynamic activation stress of a Frank-Read source, line-free against line-based
+(issue 18, "Agreement with the line-based scheme": within 2 %).
+
+The source of ``benchmarks/bench_frank_read_activation.py``: L = 40 a, screw (b along the
+segment), on z = 0 under tau = factor x tau_HL (the Hirth & Lothe line-tension estimate with
+the core line tension), steps dt = min(30, 0.8 a / v_max), decided step by step from its apex
+by :class:`monge.verification.dislocations.SourceActivation`, the same rule on both schemes.
+The line-based scheme at its default spacing (0.68 a); the line-free one at 0.4 a
+(``max_spacing`` 0.48 a), with the support of its map 4.5 a (about ten spacings) and the
+positions re-synchronised with the line elements at every remeshing (``resync`` = 1): at the
+default spacing the line-free source does not stay in one piece next to its pins for the
+hundreds of steps that coming to rest takes (docs/dislocations.md "Activation stress").
+
+Each run brackets the threshold from one side, so four runs bound the relative difference of
+the two thresholds: line-based at rest at 1.07 and activated at 1.08, line-free at rest at
+1.06 and activated at 1.08 give a difference between 1.06 / 1.08 - 1 = -1.9 % and
+1.08 / 1.07 - 1 = +0.9 %, within 2 % whatever the thresholds inside the brackets.  Measured
+(AMD EPYC Zen 5, one thread each): 53, 107, 73 and 133 s; line-free also activated at 1.07
+(1 100 steps through a bottleneck of 1.4e-3 M tau b, against 1.5e-3 for the line-based
+scheme at 1.08), so its threshold lies in [1.06, 1.07] and the line-based one in
+[1.07, 1.08].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+L = 40.0
+MAT = {"shear_modulus": 1.0, "poisson_ratio": 0.3, "core_radius": 1.0, "drag": 1.0}
+LINE_FREE = {"max_spacing": 0.48, "min_spacing": 0.16, "target_spacing": 0.32,
+             "support": 4.5, "resync": 1.0}
+RUNS = (("line-based", 1.07, "at rest"), ("line-based", 1.08, "activated"),
+        ("line-free", 1.06, "at rest"), ("line-free", 1.08, "activated"))
+
+
+def _run(scheme: str, factor: float, max_steps: int = 2000) -> tuple[str, dict]:
+    import monge.solvers.dislocations as dd
+    from monge.case import load_case
+    from monge.verification.dislocations import SourceActivation, frank_read_activation_stress
+
+    tau = factor * frank_read_activation_stress(L, 1.0, 0.3, 1.0, 1.0, 0.1, 1.0)
+    transport = {"scheme": scheme, "max_step": 1.0}
+    monopoles = 53
+    if scheme == "line-free":
+        transport.update(LINE_FREE)
+        monopoles = 100
+    case = {"problem": "dislocations", "material": dict(MAT),
+            "loops": [{"kind": "frank-read", "length": L, "normal": [0, 0, 1.0],
+                       "direction": [0, 1.0, 0], "burgers": [0, 1.0, 0],
+                       "monopoles": monopoles}],
+            "loading": {"stress": [0, 0, 0, -tau, 0, 0]}, "transport": transport,
+            "time": {"end": 1e9, "dt": 1.0}, "output": {"vtk": False, "plot": False}}
+    model, st = dd.init(load_case(case))
+    free_speed = tau / MAT["drag"]  # M tau b, b = 1
+    watch = SourceActivation(((0, -0.5 * L, 0), (0, 0.5 * L, 0)), free_speed)
+    vmax, verdict = tau, None
+    for _ in range(max_steps):
+        dt = min(30.0, 0.8 / vmax)
+        st = dd.step(model, st, dt)
+        vmax = float(np.max(np.linalg.norm(st.velocity[~st.pinned], axis=1)))
+        verdict = watch.observe(st.x, st.velocity, st.pinned, dt)
+        if verdict:
+            break
+    return verdict or "undecided", dd.diagnostics(model, st)
+
+
+@pytest.mark.long  # about 6 min of one core (four runs of 350-900 steps)
+def test_line_free_activation_stress_is_within_2_percent_of_the_line_based():
+    verdicts = {}
+    for scheme, factor, _ in RUNS:
+        verdict, d = _run(scheme, factor)
+        verdicts[scheme, factor] = verdict
+        # the invariants through the whole run: Burgers content and weak closedness
+        assert d["burgers_content_drift"] < 1e-12 * d["line_length"], (scheme, factor)
+        assert d["closedness_residual"] < 1e-13, (scheme, factor)
+        assert d["removed"] == 0, (scheme, factor)
+    assert verdicts == {(s, f): e for s, f, e in RUNS}, verdicts
+    brackets = {}
+    for scheme in ("line-based", "line-free"):
+        rest = max(f for (s, f), v in verdicts.items() if s == scheme and v == "at rest")
+        active = min(f for (s, f), v in verdicts.items() if s == scheme and v == "activated")
+        assert rest < active
+        brackets[scheme] = rest, active
+    (a_lo, a_hi), (b_lo, b_hi) = brackets["line-free"], brackets["line-based"]
+    assert -0.02 <= a_lo / b_hi - 1 and a_hi / b_lo - 1 <= 0.02
