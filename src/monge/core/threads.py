@@ -6,11 +6,16 @@ between launches): below :data:`SERIAL_BELOW` points, monopoles or particles a p
 faster on the calling thread alone. Measured on an AMD EPYC (2 cores): Sod, 400 points, to
 t = 0.05, 1.0 s on one thread against 18 s on two of a loaded machine; the Frank-Read source
 of 152 monopoles stepped from Python, 17 ms per step on one thread against 41-51 ms on two.
+
+Every family's exported ``step`` is wrapped in :func:`small_on_one_thread` (a test checks it),
+so that a small problem stepped from the Python API runs as it does under ``monge run``, whose
+driver puts a small run on one thread for the whole loop.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import functools
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import numba
@@ -37,3 +42,16 @@ def threads_for(size: int) -> Iterator[int]:
         yield 1
     finally:
         numba.set_num_threads(before)
+
+
+def small_on_one_thread(step: Callable) -> Callable:
+    """A solver's ``step(model, state, dt)`` that runs on one numba thread where the state's
+    ``points`` are few (:func:`threads_for`), and on the caller's threads otherwise."""
+
+    @functools.wraps(step)
+    def run(model, state, dt):
+        with threads_for(state.points.shape[0]):
+            return step(model, state, dt)
+
+    run.small_on_one_thread = True
+    return run

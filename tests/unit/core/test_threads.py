@@ -1,12 +1,16 @@
 """monge.core.threads: small problems run on one numba thread, and the caller's count comes
-back after them (the dislocation step called from Python, as `monge run` does)."""
+back after them (every family's step called from Python, as `monge run` does)."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numba
+import numpy as np
 import pytest
 
-from monge.core.threads import SERIAL_BELOW, threads_for
+from monge.core.threads import SERIAL_BELOW, small_on_one_thread, threads_for
+from monge.registry import FAMILIES, load
 
 
 @pytest.fixture
@@ -49,3 +53,20 @@ def test_the_dislocation_step_runs_a_small_source_on_one_thread(two_threads, mon
     model, st = dd.init(case)
     st = dd.step(model, st, 4.0)
     assert seen == [1] and numba.get_num_threads() == 2
+
+
+@pytest.mark.parametrize("problem", sorted(FAMILIES))
+def test_every_family_exports_a_step_that_runs_small_problems_on_one_thread(problem):
+    assert getattr(load(FAMILIES[problem].solver).step, "small_on_one_thread", False)
+
+
+def test_a_wrapped_step_sees_one_thread_for_a_small_state_and_all_for_a_large_one(two_threads):
+    @small_on_one_thread
+    def step(model, state, dt):
+        return numba.get_num_threads()
+
+    def state(n):
+        return SimpleNamespace(points=np.zeros((n, 3)))
+
+    assert step(None, state(100), 1.0) == 1 and numba.get_num_threads() == 2
+    assert step(None, state(SERIAL_BELOW), 1.0) == 2

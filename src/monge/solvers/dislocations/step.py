@@ -37,7 +37,7 @@ from monge.core.lines import (
 )
 from monge.core.lines.remesh import close_lines, drop_lines
 from monge.core.lines.stencil import CLOSED_RTOL
-from monge.core.threads import threads_for
+from monge.core.threads import small_on_one_thread
 from monge.errors import NumericalError
 from monge.solvers.dislocations import measure
 from monge.solvers.dislocations.energies import applied_work, configuration_energy
@@ -439,6 +439,7 @@ def _record(model: Model, state: State, st: State, dt: float) -> State:
                    energy_history=st.energy_history + (record,))
 
 
+@small_on_one_thread
 def step(model: Model, state: State, dt: float) -> State:
     """Advance by dt: incremental minimisation (cut into substeps where the displacement would
     exceed transport.max_step or a line element turn by more than transport.max_turn),
@@ -447,5 +448,4 @@ def step(model: Model, state: State, dt: float) -> State:
     Below ``core.threads.SERIAL_BELOW`` monopoles the step runs on one numba thread, called
     from Python as through ``monge run``: between its kernel launches L-BFGS runs in Python,
     and a parallel launch after it waits for the sleeping threads."""
-    with threads_for(state.x.shape[0]):
-        return _record(model, state, _advance(model, state, dt), dt)
+    return _record(model, state, _advance(model, state, dt), dt)

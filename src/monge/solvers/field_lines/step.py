@@ -26,6 +26,7 @@ from dataclasses import replace
 import numpy as np
 
 from monge.core.lines import push_forward, respace
+from monge.core.threads import small_on_one_thread
 from monge.errors import NumericalError
 from monge.solvers.field_lines.model import Frame, Model, State
 from monge.solvers.field_lines.motion import trajectories
@@ -80,6 +81,7 @@ def respace_lines(model: Model, x, b, xi, volume, line, tracked, origin, xi0):
             cat(trk, tracked), cat(arr["origin"], origin), cat(arr["xi0"], xi0), count)
 
 
+@small_on_one_thread
 def step(model: Model, state: State, dt: float) -> State:
     """Advance by dt: trajectories of the nodes, push-forward of the line elements and tube
     volumes, re-spacing of stretched closed lines, the new stencils."""

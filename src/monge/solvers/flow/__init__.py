@@ -23,6 +23,7 @@ Walls of the container (``[domain] walls = true``) are rigid, frictionless and u
 Bodies (``[[bodies]]``) keep their own nodes: the points of a body see only its nodes.
 """
 
+from monge.core.threads import small_on_one_thread
 from monge.solvers.flow import discretise as _discretise
 from monge.solvers.flow import energy as _energy
 from monge.solvers.flow import fields as _fields
@@ -68,6 +69,7 @@ def _with_membranes(case, model, state):
     return model, replace(state, sheets=mb.initial(case, model.container, bodies))
 
 
+@small_on_one_thread
 def step(model, state, dt: float):
     return _mo.step(model, state, dt) if _only(model) else _scheme.step(model, state, dt)
 

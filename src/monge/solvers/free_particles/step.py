@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+from monge.core.threads import small_on_one_thread
 from monge.errors import NumericalError
 from monge.solvers.free_particles.state import Model, State
 
@@ -14,6 +15,7 @@ def stable_dt(model: Model, state: State) -> float:
     return model.dt
 
 
+@small_on_one_thread
 def step(model: Model, state: State, dt: float) -> State:
     """Advance to the next time level of the precomputed path."""
     k = state.step + 1

@@ -41,6 +41,7 @@ tangent-plane shape functions and surface gradients). Below are the solver hooks
 
 from typing import Any
 
+from monge.core.threads import small_on_one_thread
 from monge.solvers.mass_transport import discretise as _discretise
 from monge.solvers.mass_transport import fields as _fields
 from monge.solvers.mass_transport import manifold as _manifold
@@ -62,6 +63,7 @@ def init(case: Any, consume_states: bool = False) -> tuple[Any, Any]:
     return _discretise.init(case, consume_states)
 
 
+@small_on_one_thread
 def step(model: Any, state: Any, dt: float) -> Any:
     return (_manifold.step if _on_surface(model) else _step.step)(model, state, dt)
 

@@ -24,6 +24,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from monge.core.threads import small_on_one_thread
 from monge.errors import NumericalError
 from monge.solvers.surfaces import network as net
 from monge.solvers.surfaces.kinetics import minimise_step
@@ -128,6 +129,7 @@ def _remesh(model: Model, st: State, t: float) -> State:
     return st
 
 
+@small_on_one_thread
 def step(model: Model, state: State, dt: float) -> State:
     """Advance by dt (module docstring); the energy after the step is recorded."""
     if state.x.shape[0] == 0:  # every grain has vanished
