@@ -56,6 +56,10 @@ Case keys (every invalid key is a CaseError naming it, exit code 2)::
                  seeds' max-ent Gaussian, defined at every monopole whatever its
                  neighbours), gamma = 1.8, tol = 1e-6,
                  h_factor = 2 (node support h = h_factor x node spacing), closure = true,
+                 closure_metric = 1 (in (0, 2]: the exponent p of the closure's least-change
+                 metric sum dW^2 / N^p, N the plain weights; 0.5 spreads the change over
+                 each row more evenly, docs/dislocations.md "Emission on the line-free
+                 scheme"),
                  node_spacing = 2 core_radius (at least 12 nodes per loop; every d-th
                  monopole along each line, d near node_spacing / spacing),
                  remesh = true, max_spacing = core_radius, min_spacing = 0.3 max_spacing,
@@ -210,6 +214,7 @@ class TransportSpec:
     support: float = 2.5
     reconnect: bool = False
     resync: float = 0.0
+    closure_metric: float = 1.0
 
     @property
     def topology_changes(self) -> bool:
@@ -446,6 +451,7 @@ def _parse_transport(t: Table, mat: DislocationMaterial) -> TransportSpec:
         reconnect=t.boolean("reconnect", scheme == "line-free"),
         support=t.number("support", support, gt=0),
         resync=t.number("resync", 0.0, ge=0, le=1),
+        closure_metric=t.number("closure_metric", 1.0, gt=0, le=2),
     )
     if tr.resync > 0 and scheme != "line-free":
         raise CaseError(t.k("resync"), "is for transport.scheme = \"line-free\" (the "

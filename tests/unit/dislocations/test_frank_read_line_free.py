@@ -119,6 +119,29 @@ def test_the_mirror_map_keeps_the_content_and_closedness_at_round_off():
     np.testing.assert_allclose(b.T @ xi1, b.T @ xi, rtol=0, atol=4 * content_roundoff(b, xi))
 
 
+@pytest.mark.parametrize("metric", [1.0, 0.5])
+def test_the_closure_keeps_the_content_and_closedness_in_either_metric(metric):
+    """``line_stencil(metric=p)``: the closure's least-change metric sum dW^2 / N^p changes
+    which correction is chosen, not the conditions it meets: on the pinned arc with the map
+    held at zero at the pins (the line-free scheme's), the free columns' closedness residual
+    vanishes to round-off and a random displacement keeps the content to round-off, for the
+    default p = 1 and for p = 0.5 (``transport.closure_metric``), whose W differs."""
+    x, b, xi, pinned, pins = pinned_arc()
+    st = line_stencil(x, b, xi, fixed=pinned, shape="gaussian", h=2.5, pin_radius=2.5,
+                      metric=metric)
+    R = closedness_residual(st, b)
+    free_cols = ~pinned[st.nodes]
+    assert np.abs(R[free_cols]).max() < 1e-13
+    rng = np.random.default_rng(7)
+    u = np.zeros((st.n, 3))
+    u[free_cols, :2] = rng.uniform(-0.3, 0.3, (int(free_cols.sum()), 2))
+    x1, xi1 = push_forward(st, x, xi, u)
+    np.testing.assert_allclose(b.T @ xi1, b.T @ xi, rtol=0, atol=4 * content_roundoff(b, xi))
+    if metric != 1.0:
+        ref = line_stencil(x, b, xi, fixed=pinned, shape="gaussian", h=2.5, pin_radius=2.5)
+        assert abs(st.W - ref.W).max() > 1e-6
+
+
 def test_without_point_pins_the_mirror_map_is_the_map_held_at_zero():
     """``mirror`` with no pinned monopole among the masked ones leaves the map held at zero at
     the pins unchanged (the dipole's pinned stubs keep it)."""

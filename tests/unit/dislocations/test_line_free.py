@@ -275,6 +275,8 @@ BCC = {"slip_systems": "bcc-110"}
     ("transport.capture_radius=0", "transport.capture_radius"),
     ("transport.resync=0.5", "transport.resync"),  # the line-based scheme re-spaces instead
     ("transport.resync=2", "transport.resync"),
+    ("transport.closure_metric=0", "transport.closure_metric"),
+    ("transport.closure_metric=3", "transport.closure_metric"),
     # not a BCC lattice vector: 2 b / a0 = [-0.8, 0.8, 0.8]
     ("loops.0.burgers=[-0.4618802153517006, 0.4618802153517006, 0.4618802153517006]",
      "loops.0.burgers"),

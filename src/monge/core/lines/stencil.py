@@ -742,6 +742,7 @@ def line_stencil(
     mirror: np.ndarray | None = None,
     groups: np.ndarray | None = None,
     nodal: tuple | None = None,
+    metric: float = 1.0,
 ) -> LineStencil:
     """The transport operator of a monopole configuration on a set of nodes.
 
@@ -805,6 +806,12 @@ def line_stencil(
             ``mirror``), the monopoles within r_in of a point pin move by their own nodal
             displacement (a nearly Kronecker local interpolant), blended into the map held
             at zero by a C1 partition of unity up to r_out (:func:`_nodal_rows`).
+        metric: the exponent p of the closure's least-change metric, sum dW^2 / N^p over the
+            entries (N the plain weights): 1 changes each entry in proportion to its weight;
+            smaller p spreads the change more evenly over a row (measured on the line-free
+            Frank-Read source at 0.4 a, p = 0.5 held its loop's front smooth where p = 1 let
+            a kink of the support's scale grow: docs/dislocations.md "Emission on the
+            line-free scheme").
 
     Raises:
         NumericalError: a monopole whose line shape functions do not exist (no node on one
@@ -857,7 +864,7 @@ def line_stencil(
         indptr, rows, cols, d, dl, sl, N, dN, loose, omega = mirrored
     else:
         dl, sl = d / ell, s / ell
-        omega = np.where(fx[rows], 0.0, np.maximum(Nplain, 1e-12))
+        omega = np.where(fx[rows], 0.0, np.maximum(Nplain, 1e-12) ** metric)
     W = length[rows] * dN
     closed = _closed_classes(cls, xi, length, fx)
     if mixed is not None and np.any(mixed):

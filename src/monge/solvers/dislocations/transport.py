@@ -84,7 +84,8 @@ def transport_stencil(model: Model, x, b, xi, node, pinned, line=None) -> LineSt
                         gamma=tr.gamma, tol=tr.tol, h_factor=tr.h_factor, closure=tr.closure,
                         order=tr.order, line=line, pin_blend=blend,
                         pin_radius=(PIN_RADIUS or tr.support) if dirichlet else None,
-                        turning=turning, mirror=mirror, groups=group, nodal=nodal)
+                        turning=turning, mirror=mirror, groups=group, nodal=nodal,
+                        metric=tr.closure_metric)
 
 
 def transport_nodes(model: Model, x, xi, line, b, pinned, previous=None) -> np.ndarray:
