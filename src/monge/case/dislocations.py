@@ -58,8 +58,8 @@ Case keys (every invalid key is a CaseError naming it, exit code 2)::
                  h_factor = 2 (node support h = h_factor x node spacing), closure = true,
                  closure_metric = 1 (in (0, 2]: the exponent p of the closure's least-change
                  metric sum dW^2 / N^p, N the plain weights; 0.5 spreads the change over
-                 each row more evenly, docs/dislocations.md "Emission on the line-free
-                 scheme"),
+                 each row more evenly and slows the kink on a line-free source's loop,
+                 docs/dislocations.md "Emission on the line-free scheme"),
                  node_spacing = 2 core_radius (at least 12 nodes per loop; every d-th
                  monopole along each line, d near node_spacing / spacing),
                  remesh = true, max_spacing = core_radius, min_spacing = 0.3 max_spacing,

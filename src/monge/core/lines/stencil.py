@@ -809,9 +809,9 @@ def line_stencil(
         metric: the exponent p of the closure's least-change metric, sum dW^2 / N^p over the
             entries (N the plain weights): 1 changes each entry in proportion to its weight;
             smaller p spreads the change more evenly over a row (measured on the line-free
-            Frank-Read source at 0.4 a, p = 0.5 held its loop's front smooth where p = 1 let
-            a kink of the support's scale grow: docs/dislocations.md "Emission on the
-            line-free scheme").
+            Frank-Read source at 0.4 a: with p = 0.5 the kink of the support's scale that
+            grows on its loop's front with p = 1 starts ~100 time units later and grows
+            ~5x slower; docs/dislocations.md "Emission on the line-free scheme").
 
     Raises:
         NumericalError: a monopole whose line shape functions do not exist (no node on one
