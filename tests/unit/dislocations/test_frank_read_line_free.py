@@ -102,13 +102,9 @@ def test_the_mirror_map_is_exact_for_affine_motions_that_vanish_at_a_pin():
     assert min(max(e) for e in errs_held) > 1e-2, errs_held
 
 
-def test_the_mirror_map_keeps_the_content_and_closedness_at_round_off():
-    """Any displacement of the free nodes (here random, in the glide plane) changes the content
-    sum_a b_a (x) xi_a by sum_c R_c (x) u_c: the closure makes the free columns' closedness
-    residual R_c vanish to round-off, a mirror entering its node's column with its weight
-    negated, so the content is conserved to round-off."""
-    x, b, xi, pinned, pins = pinned_arc()
-    st = _stencil(x, b, xi, pinned, pins)
+def _closed_and_content_kept(st, x, b, xi, pinned):
+    """The free columns' closedness residual at round-off, and the content kept to round-off
+    by a random displacement of the free nodes in the glide plane."""
     R = closedness_residual(st, b)
     free_cols = ~pinned[st.nodes]
     assert np.abs(R[free_cols]).max() < 1e-13
@@ -117,6 +113,16 @@ def test_the_mirror_map_keeps_the_content_and_closedness_at_round_off():
     u[free_cols, :2] = rng.uniform(-0.3, 0.3, (int(free_cols.sum()), 2))
     x1, xi1 = push_forward(st, x, xi, u)
     np.testing.assert_allclose(b.T @ xi1, b.T @ xi, rtol=0, atol=4 * content_roundoff(b, xi))
+
+
+def test_the_mirror_map_keeps_the_content_and_closedness_at_round_off():
+    """Any displacement of the free nodes (here random, in the glide plane) changes the content
+    sum_a b_a (x) xi_a by sum_c R_c (x) u_c: the closure makes the free columns' closedness
+    residual R_c vanish to round-off, a mirror entering its node's column with its weight
+    negated, so the content is conserved to round-off."""
+    x, b, xi, pinned, pins = pinned_arc()
+    st = _stencil(x, b, xi, pinned, pins)
+    _closed_and_content_kept(st, x, b, xi, pinned)
 
 
 @pytest.mark.parametrize("metric", [1.0, 0.5])
@@ -129,14 +135,7 @@ def test_the_closure_keeps_the_content_and_closedness_in_either_metric(metric):
     x, b, xi, pinned, pins = pinned_arc()
     st = line_stencil(x, b, xi, fixed=pinned, shape="gaussian", h=2.5, pin_radius=2.5,
                       metric=metric)
-    R = closedness_residual(st, b)
-    free_cols = ~pinned[st.nodes]
-    assert np.abs(R[free_cols]).max() < 1e-13
-    rng = np.random.default_rng(7)
-    u = np.zeros((st.n, 3))
-    u[free_cols, :2] = rng.uniform(-0.3, 0.3, (int(free_cols.sum()), 2))
-    x1, xi1 = push_forward(st, x, xi, u)
-    np.testing.assert_allclose(b.T @ xi1, b.T @ xi, rtol=0, atol=4 * content_roundoff(b, xi))
+    _closed_and_content_kept(st, x, b, xi, pinned)
     if metric != 1.0:
         ref = line_stencil(x, b, xi, fixed=pinned, shape="gaussian", h=2.5, pin_radius=2.5)
         assert abs(st.W - ref.W).max() > 1e-6
