@@ -864,7 +864,9 @@ def line_stencil(
         indptr, rows, cols, d, dl, sl, N, dN, loose, omega = mirrored
     else:
         dl, sl = d / ell, s / ell
-        omega = np.where(fx[rows], 0.0, np.maximum(Nplain, 1e-12) ** metric)
+        omega = np.where(fx[rows], 0.0, np.maximum(Nplain, 1e-12))
+    if metric != 1.0:  # the closure's metric, whichever map made the plain weights
+        omega = omega ** metric
     W = length[rows] * dN
     closed = _closed_classes(cls, xi, length, fx)
     if mixed is not None and np.any(mixed):
