@@ -114,7 +114,11 @@ def closure_correction(W0, omega, rows, cols, dl, xi_l, ccls, closed, m, n, sl=N
         ncol += 1
     C = sp.vstack(blocks).tocsr()
     r = np.concatenate(rhs)
-    W, best = least_change(C, r, W0, omega)
+    # the conditions of the first len(rhs) - ncol blocks are each on one row's entries
+    nlocal = len(blocks) - ncol
+    local = np.concatenate([np.tile(np.arange(m), nlocal),
+                            np.full(C.shape[0] - nlocal * m, -1)])
+    W, best = least_change(C, r, W0, omega, local=local)
     # The column sums alone decide the conservation of the Burgers content (sum_a b_a (x) xi_a
     # changes by sum_c R_c (x) u_c); where the full system is nearly singular (weakly linked
     # pieces of a stencil, rows that leave out a direction in which their offsets hardly
@@ -123,7 +127,8 @@ def closure_correction(W0, omega, rows, cols, dl, xi_l, ccls, closed, m, n, sl=N
     # which are always consistent, to round-off.
     zero = [blocks[0]] + (blocks[len(blocks) - ncol:] if ncol else [])
     Cz = sp.vstack(zero).tocsr()
-    W, _ = least_change(Cz, np.zeros(Cz.shape[0]), W, omega, polish=True)
+    local = np.concatenate([np.arange(m), np.full(Cz.shape[0] - m, -1)])
+    W, _ = least_change(Cz, np.zeros(Cz.shape[0]), W, omega, polish=True, local=local)
     best = float(np.abs(r - C @ W).max())
     return W, best
 
@@ -234,12 +239,61 @@ def junction_column_blocks(brows, cols, ccls, sel, n) -> list:
     return out
 
 
-def least_change(C, r, W0, omega, polish=False):
+class _SchurSolve:
+    """Solves A z = v for a symmetric positive definite A whose leading constraints are
+    local to the rows of a stencil (``local``: that row for each of them, -1 for the others;
+    each row's constraints couple in A only with one another, a block of q x q): the blocks
+    are inverted at once and the rest is the Schur complement S = A_cc - A_cr A_rr^-1 A_rc,
+    one unknown per remaining constraint (a column of the stencil), factorised with a
+    symmetric fill-reducing ordering.  The same solution as a factorisation of all of A, with
+    a fraction of its fill: on an emitted Frank-Read loop's stencil (2 921 rows, 452 970
+    entries, q = 4) 1.1 s instead of 4.0 s for the first system and 0.4 s instead of 1.4 s
+    for the zero-sum one (AMD EPYC Zen 5, beside another run)."""
+
+    def __init__(self, A: sp.csr_matrix, local: np.ndarray):
+        rloc = np.flatnonzero(local >= 0)
+        order = rloc[np.argsort(local[rloc], kind="stable")]
+        m = np.unique(local[rloc]).size
+        q = order.size // m
+        self.r_idx = order  # (m q): row blocks, each q consecutive
+        self.c_idx = np.flatnonzero(local < 0)
+        Arr = A[order][:, order].tocsr()
+        pos = np.arange(order.size).reshape(m, q)
+        B = np.zeros((m, q, q))
+        for i in range(q):
+            for j in range(q):
+                B[:, i, j] = np.asarray(Arr[pos[:, i], pos[:, j]]).ravel()
+        inv = np.linalg.inv(B)
+        ii = np.repeat(pos, q, axis=1).ravel()
+        jj = np.tile(pos, (1, q)).ravel()
+        self.Ainv = sp.csr_matrix((inv.ravel(), (ii, jj)), shape=(order.size, order.size))
+        self.S = None
+        if self.c_idx.size:
+            self.Arc = A[order][:, self.c_idx].tocsr()
+            Acc = A[self.c_idx][:, self.c_idx]
+            S = (Acc - self.Arc.T @ (self.Ainv @ self.Arc)).tocsc()
+            self.S = spla.splu(S, permc_spec="MMD_AT_PLUS_A")
+
+    def solve(self, v: np.ndarray) -> np.ndarray:
+        vr, z = v[self.r_idx], np.empty_like(v)
+        if self.S is None:
+            z[self.r_idx] = self.Ainv @ vr
+            return z
+        y = self.S.solve(v[self.c_idx] - self.Arc.T @ (self.Ainv @ vr))
+        z[self.r_idx] = self.Ainv @ (vr - self.Arc @ y)
+        z[self.c_idx] = y
+        return z
+
+
+def least_change(C, r, W0, omega, polish=False, local=None):
     """W = W0 + omega C^T z, the least change of W0 in the norm sum dW_k^2 / omega_k that
     satisfies C W = r (a consistent, possibly singular system), and the largest violation.
     ``polish``: where the refinement stalls above round-off on a system known to be
     consistent, finish with LSQR on (C D) y = r - C W, D = diag(sqrt omega), whose minimum-norm
-    solution is the least change (Paige & Saunders, ACM TOMS 8 (1982) 43)."""
+    solution is the least change (Paige & Saunders, ACM TOMS 8 (1982) 43).  ``local``: per
+    condition, the stencil row it belongs to where it involves the entries of that row alone
+    (-1 for the others), the same number for every row; the system is then solved by
+    eliminating those first (:class:`_SchurSolve`)."""
     res0 = r - C @ W0
     K = (C @ sp.diags(omega) @ C.T).tocsc()
     # Jacobi-equilibrated, slightly regularised factorisation, then iterative refinement: the
@@ -248,7 +302,9 @@ def least_change(C, r, W0, omega, polish=False):
     dg = K.diagonal()
     # (the floor keeps an all-zero K, every node pinned, finite: its z is zero)
     S = sp.diags(1.0 / np.sqrt(dg + max(1e-30 * float(dg.max()), np.finfo(float).tiny)))
-    lu = spla.splu((S @ K @ S + sp.identity(K.shape[0]) * 1e-12).tocsc())
+    A = S @ K @ S + sp.identity(K.shape[0]) * 1e-12
+    lu = (_SchurSolve(A.tocsr(), np.asarray(local)) if local is not None and np.any(local >= 0)
+          else spla.splu(A.tocsc()))
     z = np.zeros(K.shape[0])
     W, best = W0, float(np.abs(res0).max())
     scale = max(float(np.abs(r).max()), 1.0)
