@@ -293,7 +293,8 @@ def frank_read_activation_stress(length: float, mu: float, nu: float, a: float, 
 
 
 SOURCE_LENGTH = 40.0  # a: the source of docs/dislocations.md "Frank-Read source"
-SOURCE_MATERIAL = {"shear_modulus": 1.0, "poisson_ratio": 0.3, "core_radius": 1.0, "drag": 1.0}
+SOURCE_MATERIAL = {"shear_modulus": 1.0, "poisson_ratio": 0.3, "core_radius": 1.0, "drag": 1.0,
+                   "core_energy": 0.1}
 
 
 def frank_read_source_case(factor: float, scheme: str = "line-based", monopoles: int = 53,
@@ -305,7 +306,8 @@ def frank_read_source_case(factor: float, scheme: str = "line-based", monopoles:
     A screw segment of ``length`` (b = e_y along it, mu = b = a = 1, nu = 0.3, drag 1) between
     pins at (0, -+length/2, 0) on the glide plane z = 0, its default arms along +z, loaded by
     sigma_23 = -tau (the resolved shear on z = 0 along b); tau_HL is
-    :func:`frank_read_activation_stress` with the default core energy 0.1 mu b^2.  ``transport``
+    :func:`frank_read_activation_stress` with the material's core energy (0.1 mu b^2, the
+    default, written into the case so that the two cannot differ).  ``transport``
     adds keys to ``[transport]`` (``scheme`` and ``max_step`` = 1 a are set); the output is off.
     The benchmark of the activation stress and the tests of both schemes run this one case.
 
@@ -315,7 +317,7 @@ def frank_read_source_case(factor: float, scheme: str = "line-based", monopoles:
     """
     m = SOURCE_MATERIAL
     tau = factor * frank_read_activation_stress(length, m["shear_modulus"], m["poisson_ratio"],
-                                                m["core_radius"], 1.0, 0.1, 1.0)
+                                                m["core_radius"], 1.0, m["core_energy"], 1.0)
     case = {"problem": "dislocations", "material": dict(m),
             "loops": [{"kind": "frank-read", "length": length, "normal": [0, 0, 1.0],
                        "direction": [0, 1.0, 0], "burgers": [0, 1.0, 0],
