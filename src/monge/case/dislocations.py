@@ -52,6 +52,13 @@ Case keys (every invalid key is a CaseError naming it, exit code 2)::
                  and so the content, are untouched; 1 with support = 4.5 core_radius and
                  max_spacing = 0.48 core_radius holds a pinned source in one piece through
                  its activation, docs/dislocations.md "Activation stress"),
+                 smooth = 0 (line-free, in [0, 1]: at each remeshing, before resync, every
+                 two free neighbours along a line exchange this fraction of a quarter of
+                 the difference of their unit tangents times the shorter length, a
+                 diffusion of the line elements' orientation that keeps the content exact;
+                 it removes the zigzag of orientations that a reconnection leaves and that
+                 the smooth map cannot, docs/dislocations.md "Emission on the line-free
+                 scheme"),
                  shape = "lme" (line-based default) | "gaussian" (line-free default: the
                  seeds' max-ent Gaussian, defined at every monopole whatever its
                  neighbours), gamma = 1.8, tol = 1e-6,
@@ -214,6 +221,7 @@ class TransportSpec:
     support: float = 2.5
     reconnect: bool = False
     resync: float = 0.0
+    smooth: float = 0.0
     closure_metric: float = 1.0
 
     @property
@@ -451,11 +459,13 @@ def _parse_transport(t: Table, mat: DislocationMaterial) -> TransportSpec:
         reconnect=t.boolean("reconnect", scheme == "line-free"),
         support=t.number("support", support, gt=0),
         resync=t.number("resync", 0.0, ge=0, le=1),
+        smooth=t.number("smooth", 0.0, ge=0, le=1),
         closure_metric=t.number("closure_metric", 1.0, gt=0, le=2),
     )
-    if tr.resync > 0 and scheme != "line-free":
-        raise CaseError(t.k("resync"), "is for transport.scheme = \"line-free\" (the "
-                        "line-based scheme re-spaces its lines along their curve)")
+    for key in ("resync", "smooth"):
+        if getattr(tr, key) > 0 and scheme != "line-free":
+            raise CaseError(t.k(key), "is for transport.scheme = \"line-free\" (the "
+                            "line-based scheme re-spaces its lines along their curve)")
     t.finish()
     return tr
 

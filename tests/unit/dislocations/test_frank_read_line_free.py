@@ -235,6 +235,40 @@ def test_positions_drawn_back_to_their_line_elements_keep_the_content_exactly():
     np.testing.assert_array_equal(xi, xi0)  # the line elements, hence the content, untouched
 
 
+def test_smoothing_the_line_elements_removes_a_zigzag_and_keeps_the_content():
+    """``measure.smooth_line_elements`` (docs/dislocations.md "Emission on the line-free
+    scheme"): on a circle cut into monopoles (R = 10, 180 of them, three pinned), an
+    orientation that alternates by +-12 degrees from monopole to monopole is removed in one
+    pass at rate 1 (the filter's factor 1 - rate sin^4(k/2) is zero at k = pi) up to the
+    circle's own O(l (l/R)^2), away from the pins (whose neighbours are not smoothed); a
+    period of four spacings keeps 1 - sin^4(pi/4) = 3/4 of its amplitude; the plain circle
+    is changed by O(l (l/R)^2) only; the content is the same to its round-off bound, the
+    pinned line elements are the same bits."""
+    from monge.core.lines import circular_loop
+    from monge.solvers.dislocations import measure as ms
+
+    R, n = 10.0, 180
+    x, b, xi = circular_loop([0, 0, 0], [0, 0, 1], R, [1.0, 0, 0], n)
+    pinned = np.zeros(n, bool)
+    pinned[:3] = True
+    l = 2 * R * math.sin(math.pi / n)
+    sag = l * (l / R) ** 2
+    plain = ms.smooth_line_elements(x, b, xi, pinned, 2.5 * l, 1.0)
+    assert np.abs(plain - xi).max() < sag
+    nrm = np.cross([0, 0, 1.0], xi)  # in-plane normals, |nrm| = l
+    inner = slice(8, n - 6)  # two spacings clear of the pins' free neighbours
+    for period, kept in ((2, 0.0), (4, 0.75)):
+        eps = math.radians(12) * math.sqrt(period / 2)
+        phase = eps * np.cos(2 * math.pi * np.arange(n) / period + (period == 4) * math.pi / 4)
+        phase[pinned] = 0.0
+        xz = np.cos(phase)[:, None] * xi + np.sin(phase)[:, None] * nrm
+        out = ms.smooth_line_elements(x, b, xz, pinned, 2.5 * l, 1.0)
+        amp = np.abs(np.einsum("ai,ai->a", out - xi, nrm) / l**2)[inner].max()
+        assert abs(amp - kept * np.sin(np.abs(phase[inner])).max()) < 2 * sag / l, (period, amp)
+        assert np.abs(b.T @ out - b.T @ xz).max() <= content_roundoff(b, xz)
+        np.testing.assert_array_equal(out[pinned], xz[pinned])
+
+
 def test_the_monopoles_own_drag_has_the_exact_gradient():
     """``kinetics.DRAG = "consistent"`` (docs/dislocations.md "Pinned lines"): the drag
     eps |z|^2 / 2 + sum_a B |xi_a| |(N u)_a|^2 / (2 dt) in the scaled glide coordinates, its

@@ -58,6 +58,7 @@ import numba as nb
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from monge.core.lines import multiplicity_classes
 from monge.core.lines.closure import junction_groups
@@ -76,6 +77,7 @@ __all__ = [
     "reconnect",
     "remove_collapsed",
     "resync_positions",
+    "smooth_line_elements",
     "split_long",
     "zip_junctions",
 ]
@@ -515,16 +517,40 @@ def _absorb_tiny(x, b, xi, arrays, tiny):
     if small.size == 0:
         return x, b, xi, arrays
     cls, _ = multiplicity_classes(b)
+    big = length >= tiny
     alive = np.ones(x.shape[0], bool)
     xi = xi.copy()
-    for a in small:  # rare: only exact-cancellation remainders
-        same = np.flatnonzero((cls == cls[a]) & alive & (length >= tiny))
+    for k in np.unique(cls[small]):  # one nearest-neighbour query per Burgers vector
+        same = np.flatnonzero((cls == k) & big)
         if same.size == 0:
             continue
-        c = same[np.argmin(np.linalg.norm(x[same] - x[a], axis=1))]
-        xi[c] = xi[c] + xi[a]
+        a = small[cls[small] == k]
+        c = same[cKDTree(x[same]).query(x[a], k=1)[1]]
+        np.add.at(xi, c, xi[a])  # in the order of a, as one loop over them would
         alive[a] = False
     return x[alive], b[alive], xi[alive], _take(arrays, alive)
+
+
+def _along(x, b, xi, pinned, reach):
+    """Unit tangents and, per monopole, its nearest neighbour ahead and behind along its
+    tangent (:func:`_line_pairs`: one Burgers vector, about its sense, within ``reach`` and
+    60 degrees of the tangent; -1 where there is none), found without any line order; and
+    the free monopoles that have both."""
+    m = x.shape[0]
+    t, a, c, sdist = _line_pairs(x, b, xi, reach)
+    ahead = np.full(m, -1, np.int64)
+    behind = np.full(m, -1, np.int64)
+    best_a = np.full(m, np.inf)
+    best_b = np.full(m, np.inf)
+    fa, fb = sdist > 0, sdist < 0
+    np.minimum.at(best_a, a[fa], sdist[fa])
+    np.minimum.at(best_b, a[fb], -sdist[fb])
+    hit_a = fa & (sdist == best_a[a])
+    hit_b = fb & (-sdist == best_b[a])
+    ahead[a[hit_a]] = c[hit_a]
+    behind[a[hit_b]] = c[hit_b]
+    live = (ahead >= 0) & (behind >= 0) & ~np.asarray(pinned, bool)
+    return t, ahead, behind, live
 
 
 def resync_positions(x, b, xi, pinned, reach, rate):
@@ -539,19 +565,7 @@ def resync_positions(x, b, xi, pinned, reach, rate):
     m = x.shape[0]
     if m < 3 or rate <= 0.0:
         return x
-    t, a, c, sdist = _line_pairs(x, b, xi, reach)
-    ahead = np.full(m, -1, np.int64)
-    behind = np.full(m, -1, np.int64)
-    best_a = np.full(m, np.inf)
-    best_b = np.full(m, np.inf)
-    fa, fb = sdist > 0, sdist < 0
-    np.minimum.at(best_a, a[fa], sdist[fa])
-    np.minimum.at(best_b, a[fb], -sdist[fb])
-    hit_a = fa & (sdist == best_a[a])
-    hit_b = fb & (-sdist == best_b[a])
-    ahead[a[hit_a]] = c[hit_a]
-    behind[a[hit_b]] = c[hit_b]
-    live = (ahead >= 0) & (behind >= 0) & ~np.asarray(pinned, bool)
+    t, ahead, behind, live = _along(x, b, xi, pinned, reach)
     if not np.any(live):
         return x
     i = np.flatnonzero(live)
@@ -562,6 +576,44 @@ def resync_positions(x, b, xi, pinned, reach, rate):
     x = x.copy()
     x[i] += rate * dv
     return x
+
+
+def smooth_line_elements(x, b, xi, pinned, reach, rate):
+    r"""Line elements drawn towards their neighbours' orientation, by exchanges that keep
+    the content exact.  The transport cannot turn one monopole against its neighbours: its
+    map is smooth over the support (about fifteen spacings at the support that holds a
+    line-free source together), so an orientation that alternates along a smooth row of
+    positions (a zigzag of the line elements, such as the bridges of a reconnection leave)
+    is carried along and stretched, and where the spacing is below the core radius the
+    elastic energy hardly sees it either; on the line-free Frank-Read source such a zigzag at
+    its apex grew from 12 to 27 degrees in 400 time units after the first pinch-off and tore
+    the second loop (docs/dislocations.md "Emission on the line-free scheme").
+
+    So every free monopole a with free neighbours c+ and c- along its line (:func:`_along`)
+    takes w l_a z_a, z_a = t_c+ + t_c- - 2 t_a (the second difference of the tangent), and
+    each neighbour gives half of it back, w = ``rate`` / 8.  A Fourier mode of the
+    orientation of wavenumber k (per spacing) is multiplied by 1 - rate sin^4(k/2): the
+    alternation of period two goes in one pass at ``rate`` = 1, a period of four spacings loses
+    a quarter, a wave of ten spacings 1 %; a line of constant curvature 1/R is changed by
+    O(l (l/R)^2) only.  What one monopole takes its neighbours give, so sum_a b_a (x) xi_a is
+    unchanged to round-off; pinned monopoles and the positions are not touched
+    (:func:`resync_positions` then draws the positions to the new line elements)."""
+    m = x.shape[0]
+    if m < 3 or rate <= 0.0:
+        return xi
+    t, ahead, behind, live = _along(x, b, xi, pinned, reach)
+    free = ~np.asarray(pinned, bool)
+    live &= free[np.maximum(ahead, 0)] & free[np.maximum(behind, 0)]
+    i = np.flatnonzero(live)
+    if i.size == 0:
+        return xi
+    z = t[ahead[i]] + t[behind[i]] - 2.0 * t[i]
+    take = (rate / 8.0) * np.linalg.norm(xi[i], axis=1)[:, None] * z
+    xi = xi.copy()
+    xi[i] += take
+    np.subtract.at(xi, ahead[i], 0.5 * take)
+    np.subtract.at(xi, behind[i], 0.5 * take)
+    return xi
 
 
 def remesh_measure(x, b, xi, arrays, *, max_spacing, min_spacing, capture, collapse_length,

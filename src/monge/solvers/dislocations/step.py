@@ -292,15 +292,19 @@ def _remesh_measure(model: Model, st: State) -> State:
     removal of collapsed clusters on the measure (:mod:`monge.solvers.dislocations.measure`)."""
     tr = model.case.transport
     arrays = _carried(st)
-    x0 = st.x
+    x0, xi0 = st.x, st.xi
+    if tr.smooth > 0.0:
+        xi0 = measure.smooth_line_elements(st.x, st.b, st.xi, st.pinned,
+                                           2.5 * tr.max_spacing, tr.smooth)
     if tr.resync > 0.0:
-        x0 = measure.resync_positions(st.x, st.b, st.xi, st.pinned, 2.5 * tr.max_spacing,
+        x0 = measure.resync_positions(st.x, st.b, xi0, st.pinned, 2.5 * tr.max_spacing,
                                       tr.resync)
     x, b, xi, arrays, stats = remesh_measure(
-        x0, st.b, st.xi, arrays, max_spacing=tr.max_spacing, min_spacing=tr.min_spacing,
+        x0, st.b, xi0, arrays, max_spacing=tr.max_spacing, min_spacing=tr.min_spacing,
         capture=tr.capture_radius, collapse_length=2 * math.pi * tr.collapse_radius,
         junctions=tr.junctions, annihilate=tr.reconnect)
-    if x.shape[0] == st.x.shape[0] and stats == type(stats)() and x0 is st.x:
+    if (x.shape[0] == st.x.shape[0] and stats == type(stats)() and x0 is st.x
+            and xi0 is st.xi):
         return st
     totals = st.totals.add(splits=stats.splits, merges=stats.merges, removed=stats.removed,
                            removed_content=stats.removed_content,
