@@ -56,7 +56,17 @@ __all__ = [
     "junction_column_blocks",
     "junction_groups",
     "least_change",
+    "row_sums",
 ]
+
+
+def row_sums(rows: np.ndarray, values: np.ndarray, m: int) -> np.ndarray:
+    """sum_k values_k over the entries k of each of the ``m`` rows (``rows``: each entry's
+    row), any trailing shape: np.add.at's sums, in the same order (ascending k, so bit for
+    bit), as one sparse product instead of its slow element loop."""
+    nnz = rows.shape[0]
+    P = sp.csr_matrix((np.ones(nnz), (rows, np.arange(nnz))), shape=(m, nnz))
+    return np.asarray(P @ values.reshape(nnz, -1)).reshape((m, *values.shape[1:]))
 
 
 def closure_correction(W0, omega, rows, cols, dl, xi_l, ccls, closed, m, n, sl=None, order=1,
@@ -75,8 +85,7 @@ def closure_correction(W0, omega, rows, cols, dl, xi_l, ccls, closed, m, n, sl=N
     # first moments in each row's principal frame of the offsets; directions in which the
     # offsets do not spread (a straight or planar stretch of line) carry no condition (the
     # line element has no component there either) and would only add round-off
-    S = np.zeros((m, 3, 3))
-    np.add.at(S, rows, omega[:, None, None] * dl[:, :, None] * dl[:, None, :])
+    S = row_sums(rows, omega[:, None, None] * dl[:, :, None] * dl[:, None, :], m)
     ev, E = np.linalg.eigh(S)
     live = ev > 1e-10 * np.maximum(ev[:, 2:3], 1e-300)
     dp = np.einsum("ki,kij->kj", dl, E[rows])
@@ -348,16 +357,12 @@ def consistent_values(N, dN, rows, dl, tl, m, sl=None, order=1):
     dq = np.concatenate([np.zeros((dl.shape[0], 1)), -tl[rows]]
                         + [-p * sl[:, None] ** (p - 1) for p in range(2, order + 1)], axis=1)
     nq = q.shape[1]
-    A = np.zeros((m, nq, nq))
-    np.add.at(A, rows, N[:, None, None] * q[:, :, None] * q[:, None, :])
-    dA = np.zeros((m, nq, nq))
+    A = row_sums(rows, N[:, None, None] * q[:, :, None] * q[:, None, :], m)
     qdq = dq[:, :, None] * q[:, None, :]
-    np.add.at(dA, rows, dN[:, None, None] * q[:, :, None] * q[:, None, :]
-              + N[:, None, None] * (qdq + qdq.transpose(0, 2, 1)))
-    r = np.zeros((m, nq))
-    np.add.at(r, rows, N[:, None] * q)
-    dr = np.zeros((m, nq))
-    np.add.at(dr, rows, dN[:, None] * q + N[:, None] * dq)
+    dA = row_sums(rows, dN[:, None, None] * q[:, :, None] * q[:, None, :]
+                  + N[:, None, None] * (qdq + qdq.transpose(0, 2, 1)), m)
+    r = row_sums(rows, N[:, None] * q, m)
+    dr = row_sums(rows, dN[:, None] * q + N[:, None] * dq, m)
     rhs = -r
     rhs[:, 0] += 1.0
     Ainv = np.linalg.pinv(A, rcond=1e-10)

@@ -62,6 +62,7 @@ from monge.core.lines.closure import (
     consistent_values,
     group_classes,
     junction_closed,
+    row_sums,
 )
 from monge.core.neighbors import range_search
 from monge.core.shape import ShapeFunctionError, ShapeFunctions, shape_functions, support_radius
@@ -224,8 +225,7 @@ def _unspanned(rows, d, t, m, limit=0.5):
     """Rows whose unit tangent t_a has a part above ``limit`` outside the span of their offsets
     d (directions in which the offsets spread by more than 1e-10 of the widest, as the closure
     counts them: :func:`monge.core.lines.closure.closure_correction`)."""
-    S = np.zeros((m, 3, 3))
-    np.add.at(S, rows, d[:, :, None] * d[:, None, :])
+    S = row_sums(rows, d[:, :, None] * d[:, None, :], m)
     ev, E = np.linalg.eigh(S)
     live = ev > 1e-10 * np.maximum(ev[:, 2:3], 1e-300)
     tp = np.einsum("ai,aij->aj", t, E)
