@@ -53,12 +53,13 @@ Case keys (every invalid key is a CaseError naming it, exit code 2)::
                  max_spacing = 0.48 core_radius holds a pinned source in one piece through
                  its activation, docs/dislocations.md "Activation stress"),
                  smooth = 0 (line-free, in [0, 1]: at each remeshing, before resync, every
-                 two free neighbours along a line exchange this fraction of a quarter of
-                 the difference of their unit tangents times the shorter length, a
-                 diffusion of the line elements' orientation that keeps the content exact;
-                 it removes the zigzag of orientations that a reconnection leaves and that
-                 the smooth map cannot, docs/dislocations.md "Emission on the line-free
-                 scheme"),
+                 free monopole with free neighbours ahead and behind takes smooth / 8 of
+                 its length times the second difference of the unit tangents, t+ + t- -
+                 2 t, and each neighbour gives half of it back: a filter of the line
+                 elements' orientation, 1 - smooth sin^4(k/2) per pass for a wave of k per
+                 spacing, that keeps the content exact; 1 removes the zigzag that a
+                 reconnection leaves and the smooth map cannot, docs/dislocations.md
+                 "Emission on the line-free scheme"),
                  shape = "lme" (line-based default) | "gaussian" (line-free default: the
                  seeds' max-ent Gaussian, defined at every monopole whatever its
                  neighbours), gamma = 1.8, tol = 1e-6,
@@ -76,14 +77,20 @@ Case keys (every invalid key is a CaseError naming it, exit code 2)::
                  case that starts with a free loop this small is refused),
                  order = 1 (conditions d/ds s^p = 0 up to p = order on the stencils),
                  max_step = 0.5 (largest displacement per step in units of max_spacing;
-                 larger steps are cut into substeps), max_turn = 30 (largest turn of a
+                 larger steps are cut into substeps, at most 10,000 a step: beyond, the run
+                 stops with exit 3 naming time.dt), max_turn = 30 (largest turn of a
                  line element per step, degrees: the linear push-forward stretches what
                  it should rotate, and next to a pin the line turns about a fixed point;
                  larger steps are cut into substeps)
-    [interactions] far_field = "auto" (default: "harmonic" above 3e4 monopoles) | "direct"
-                 | "tree" (Cartesian Taylor expansions of the core kernel) | "harmonic"
-                 (the kernel split into harmonic potentials beyond 25 a, solid
-                 harmonics), tolerance = 1e-6 (relative error of the far field, in (0, 1))
+    [interactions] far_field = "auto" (default: the direct sum up to 3e4 monopoles, the
+                 measured crossover, "harmonic" above) | "direct"
+                 | "tree" (Cartesian Taylor expansions of the core kernel R_a) |
+                 "harmonic" (the kernel split into 13 harmonic potentials on pairs
+                 farther apart than a gap of 25 a at 1e-6, solid harmonics; the exact
+                 kernel on every closer pair), tolerance = 1e-6 (rms error of the forces
+                 against the direct sum, in (0, 1); it sets the tree's expansion order,
+                 opening angle and, for "harmonic", the gap; timings, memory and the 1e6
+                 estimate: docs/performance.md "Dislocation far field")
     [solver]     method = "L-BFGS-B" | "trust-constr", rtol = 1e-6, max_iter = 2000
     [sink]       radius, center = [0, 0, 0] (optional; no sink without it): a sphere that
                  absorbs the dislocations leaving it, a grain boundary or surface as a
