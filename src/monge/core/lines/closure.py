@@ -356,7 +356,6 @@ def consistent_values(N, dN, rows, dl, tl, m, sl=None, order=1):
     # change by -t, s by -1
     dq = np.concatenate([np.zeros((dl.shape[0], 1)), -tl[rows]]
                         + [-p * sl[:, None] ** (p - 1) for p in range(2, order + 1)], axis=1)
-    nq = q.shape[1]
     A = row_sums(rows, N[:, None, None] * q[:, :, None] * q[:, None, :], m)
     qdq = dq[:, :, None] * q[:, None, :]
     dA = row_sums(rows, dN[:, None, None] * q[:, :, None] * q[:, None, :]
