@@ -8,6 +8,7 @@ Usage::
         [--bracket-line-free 1.00,1.06] [--width 0.01] [--spacing 0.68|0.5]
         [--dt-max 60] [--rest-fraction 1e-3] [--max-steps 400] [--max-wall 170]
         [--max-runs N] [--log runs.jsonl] [--ignore-code] [--patch-collapse] [--trace N]
+        [--spacing-line-free 0.4] [--support S] [--resync R] [--smooth S] [--closure-metric P]
 
 The figures of docs/dislocations.md ("Activation stress against the line-based scheme") came
 from single runs of a few minutes each into one log, e.g.::
@@ -111,13 +112,17 @@ def code_hash() -> str:
 
 
 def source_case(scheme: str, factor: float, spacing: str, support: float | None = None,
-                resync: float = 0.0) -> dict:
+                resync: float = 0.0, smooth: float = 0.0, closure_metric: float = 1.0) -> dict:
     monopoles, extra = SPACINGS[spacing]
     transport = dict(extra)
     if support is not None:
         transport["support"] = support
     if resync:
         transport["resync"] = resync
+    if smooth:
+        transport["smooth"] = smooth
+    if closure_metric != 1.0:
+        transport["closure_metric"] = closure_metric
     return frank_read_source_case(factor, scheme, monopoles, transport)[0]
 
 
@@ -131,12 +136,15 @@ def _wall_time(signum, frame):
 
 def run_source(scheme: str, factor: float, spacing: str = "0.68", rest_fraction: float = 1e-3,
                max_steps: int = 400, max_wall: float = 170.0, trace: int = 0,
-               dt_max: float = 60.0, support: float | None = None, resync: float = 0.0) -> dict:
-    """One run to its verdict by the apex criterion (module docstring); ``support`` and
-    ``resync`` set those keys of ``[transport]`` (line-free)."""
+               dt_max: float = 60.0, support: float | None = None, resync: float = 0.0,
+               smooth: float = 0.0, closure_metric: float = 1.0) -> dict:
+    """One run to its verdict by the apex criterion (module docstring); ``support``,
+    ``resync``, ``smooth`` and ``closure_metric`` set those keys of ``[transport]``
+    (line-free)."""
     tau = factor * TAU_HL
     vref = MOBILITY * tau  # M tau b, b = 1
-    model, st = dd.init(load_case(source_case(scheme, factor, spacing, support, resync)))
+    model, st = dd.init(load_case(source_case(scheme, factor, spacing, support, resync, smooth,
+                                              closure_metric)))
     t0 = time.perf_counter()
     watch = SourceActivation(((0, -0.5 * L, 0), (0, 0.5 * L, 0)), vref, rest_fraction)
     vmax, verdict = tau, "undecided"
@@ -168,6 +176,7 @@ def run_source(scheme: str, factor: float, spacing: str = "0.68", rest_fraction:
         signal.signal(signal.SIGALRM, old)
     d = dd.diagnostics(model, st)
     return {"scheme": scheme, "spacing": spacing, "support": support, "resync": resync,
+            "smooth": smooth, "closure_metric": closure_metric,
             "factor": round(factor, 6), "dt_max": dt_max,
             "criterion": CRITERION,
             "rest_fraction": rest_fraction, "verdict": verdict, "steps": int(st.step),
@@ -192,7 +201,8 @@ def key(r: dict, ignore_code: bool = False) -> tuple:
     """What a logged run must share with this command to be reused: scheme, spacing,
     criterion, step rule and code (with ``ignore_code``: only whether it ran with the patch)."""
     return (r["scheme"], r["spacing"], r.get("support"), r.get("resync", 0.0),
-            r["rest_fraction"], r.get("dt_max", 60.0),
+            r.get("smooth", 0.0), r.get("closure_metric", 1.0), r["rest_fraction"],
+            r.get("dt_max", 60.0),
             r["code"].endswith(PATCH) if ignore_code else r["code"])
 
 
@@ -218,6 +228,9 @@ def bracket(verdicts: dict) -> tuple[float, float]:
 def print_run(r: dict) -> None:
     extra = "" if r.get("support") is None else f" support {r['support']:g}"
     extra += f" resync {r['resync']:g}" if r.get("resync") else ""
+    extra += f" smooth {r['smooth']:g}" if r.get("smooth") else ""
+    extra += (f" closure_metric {r['closure_metric']:g}"
+              if r.get("closure_metric", 1.0) != 1.0 else "")
     print(f"  {r['scheme']:10s} spacing {r['spacing']:4s}{extra} tau = {r['factor']:.4f} tau_HL: "
           f"{r['verdict']:9s} steps {r['steps']:4d} (t = {r['t']:8.1f}, {r['substeps']} "
           f"substeps), h = {r['h_over_L']:.3f} L, apex v = {r['v_over_Mtaub']:.2e} M tau b "
@@ -243,6 +256,10 @@ def main(argv=None) -> int:
                     help="line-free: transport.support (default: the solver's)")
     ap.add_argument("--resync", type=float, default=0.0,
                     help="line-free: transport.resync (default 0: off)")
+    ap.add_argument("--smooth", type=float, default=0.0,
+                    help="line-free: transport.smooth (default 0: off)")
+    ap.add_argument("--closure-metric", type=float, default=1.0,
+                    help="line-free: transport.closure_metric (default 1)")
     ap.add_argument("--rest-fraction", type=float, default=1e-3)
     ap.add_argument("--max-steps", type=int, default=400)
     ap.add_argument("--max-wall", type=float, default=170.0,
@@ -272,10 +289,11 @@ def main(argv=None) -> int:
     def tag(scheme: str) -> str:
         return patch if scheme == "line-free" else ""
 
-    def opts(scheme: str) -> tuple:  # (spacing, support, resync) of a scheme's runs
+    def opts(scheme: str) -> tuple:  # (spacing, support, resync, smooth, closure_metric)
         if scheme == "line-free":
-            return args.spacing_line_free or args.spacing, args.support, args.resync
-        return args.spacing, None, 0.0
+            return (args.spacing_line_free or args.spacing, args.support, args.resync,
+                    args.smooth, args.closure_metric)
+        return args.spacing, None, 0.0, 0.0, 1.0
 
     def mykey(scheme: str) -> tuple:  # the code as it is now (another engineer may edit it)
         return (scheme, *opts(scheme), args.rest_fraction, args.dt_max,
@@ -283,9 +301,9 @@ def main(argv=None) -> int:
 
     def one(scheme: str, factor: float) -> dict:
         runs_left[0] -= 1
-        spacing, support, resync = opts(scheme)
+        spacing, support, resync, smooth, metric = opts(scheme)
         r = run_source(scheme, factor, spacing, args.rest_fraction, args.max_steps,
-                       args.max_wall, args.trace, args.dt_max, support, resync)
+                       args.max_wall, args.trace, args.dt_max, support, resync, smooth, metric)
         r["code"] += tag(scheme)
         print_run(r)
         log.append(r)
