@@ -19,20 +19,32 @@ the two thresholds: line-based at rest at 1.07 and activated at 1.08, line-free 
 (1 100 steps through a bottleneck of 1.4e-3 M tau b, against 1.5e-3 for the line-based
 scheme at 1.08), so its threshold lies in [1.06, 1.07] and the line-based one in
 [1.07, 1.08].
+
+The keys of examples/frank_read_emission_line_free.toml (the map's support 6 a, ``smooth`` = 1
+and ``closure_metric`` = 0.25 as well) give the same bracket (session 21, AMD EPYC Zen 5, one
+thread each): at rest at 1.06 (h = 0.353 L, 358 steps, 125 s) and activated at 1.08 (534
+steps, 136 s; bottleneck 1.4e-2 M tau b at h = 0.393 L).
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 import pytest
 
 LINE_FREE = {"max_spacing": 0.48, "min_spacing": 0.16, "target_spacing": 0.32,
              "support": 4.5, "resync": 1.0}
+# the transport keys of examples/frank_read_emission_line_free.toml
+EMISSION = {**LINE_FREE, "support": 6.0, "smooth": 1.0, "closure_metric": 0.25}
+KEYS = {"activation": LINE_FREE, "emission": EMISSION}
 RUNS = (("line-based", 1.07, "at rest"), ("line-based", 1.08, "activated"),
         ("line-free", 1.06, "at rest"), ("line-free", 1.08, "activated"))
 
 
-def _run(scheme: str, factor: float, max_steps: int = 2000) -> tuple[str, dict]:
+@functools.cache  # the line-based runs serve both tests
+def _run(scheme: str, factor: float, keys: str = "activation",
+         max_steps: int = 2000) -> tuple[str, dict]:
     import monge.solvers.dislocations as dd
     from monge.case import load_case
     from monge.verification.dislocations import (
@@ -43,7 +55,7 @@ def _run(scheme: str, factor: float, max_steps: int = 2000) -> tuple[str, dict]:
     )
 
     if scheme == "line-free":
-        case, tau = frank_read_source_case(factor, scheme, 100, LINE_FREE)
+        case, tau = frank_read_source_case(factor, scheme, 100, KEYS[keys])
     else:
         case, tau = frank_read_source_case(factor, scheme, 53)
     model, st = dd.init(load_case(case))
@@ -61,11 +73,11 @@ def _run(scheme: str, factor: float, max_steps: int = 2000) -> tuple[str, dict]:
     return verdict or "undecided", {**dd.diagnostics(model, st), "steps": st.step}
 
 
-@pytest.mark.long  # about 6 min of one core (four runs of 350-900 steps)
-def test_line_free_activation_stress_is_within_2_percent_of_the_line_based():
+def _within_2_percent(keys: str) -> None:
     verdicts = {}
     for scheme, factor, _ in RUNS:
-        verdict, d = _run(scheme, factor)
+        # (the line-based runs take no line-free keys: one cached run serves both tests)
+        verdict, d = _run(scheme, factor, keys if scheme == "line-free" else "activation")
         verdicts[scheme, factor] = verdict
         # the invariants through the whole run: Burgers content (gamma_n |b| L per step, as in
         # test_frank_read_emission; |b| = 1) and weak closedness
@@ -83,3 +95,15 @@ def test_line_free_activation_stress_is_within_2_percent_of_the_line_based():
         brackets[scheme] = rest, active
     (a_lo, a_hi), (b_lo, b_hi) = brackets["line-free"], brackets["line-based"]
     assert -0.02 <= a_lo / b_hi - 1 and a_hi / b_lo - 1 <= 0.02
+
+
+@pytest.mark.long  # about 6 min of one core (four runs of 350-900 steps)
+def test_line_free_activation_stress_is_within_2_percent_of_the_line_based():
+    _within_2_percent("activation")
+
+
+@pytest.mark.long  # about 4.5 min of one core more where the line-based runs are cached
+def test_line_free_activation_stress_at_the_emission_keys_is_within_2_percent():
+    """The keys that make the line-free source emit its first loop cleanly (support 6 a,
+    smooth = 1, closure_metric = 0.25): the same bracket."""
+    _within_2_percent("emission")
