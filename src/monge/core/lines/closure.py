@@ -63,8 +63,16 @@ __all__ = [
 def row_sums(rows: np.ndarray, values: np.ndarray, m: int) -> np.ndarray:
     """sum_k values_k over the entries k of each of the ``m`` rows (``rows``: each entry's
     row), any trailing shape: np.add.at's sums, in the same order (ascending k, so bit for
-    bit), as one sparse product instead of its slow element loop."""
+    bit), as one sparse product instead of its slow element loop.
+
+    >>> row_sums(np.array([1, 1, 0]), np.array([1.0, 2.0, 4.0]), 3).tolist()
+    [4.0, 3.0, 0.0]
+    >>> row_sums(np.zeros(0, np.int64), np.zeros((0, 3, 3)), 2).shape  # no entries at all
+    (2, 3, 3)
+    """
     nnz = rows.shape[0]
+    if nnz == 0:
+        return np.zeros((m, *values.shape[1:]))
     P = sp.csr_matrix((np.ones(nnz), (rows, np.arange(nnz))), shape=(m, nnz))
     return np.asarray(P @ values.reshape(nnz, -1)).reshape((m, *values.shape[1:]))
 
