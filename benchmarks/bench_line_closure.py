@@ -11,8 +11,9 @@ R ~ 150 a has ~3 000 monopoles and ~4.5e5 stencil entries).  The stencil is buil
 capture the two least-change systems of its closure (rows and columns; the zero sums alone),
 and each is then solved by :func:`monge.core.lines.closure.least_change` both ways: with the
 rows' own conditions eliminated first (``local``, the Schur complement on the columns, as the
-closure calls it) and with one sparse LU of the whole system (``local=None``, the code before
-session 21).  Printed: the minimum of ``--repeat`` times of each, the largest difference of
+closure calls it above ``closure.SCHUR_FROM`` non-zeros; here whatever the size) and with one
+sparse LU of the whole system (``local=None``, the code before session 21).  Printed: the
+minimum of ``--repeat`` times of each, the largest difference of
 their corrected weights (relative to the largest weight: the systems are singular and
 regularised, so the two agree to their conditioning, not bit for bit), the largest constraint
 violation of each, and the whole stencil build.
@@ -75,16 +76,20 @@ def main() -> None:
         closure.least_change = plain
     print(f"loop R = {args.radius:g} a, {st.x.shape[0]} monopoles, support {args.support:g} a: "
           f"{systems[0][2].shape[0]} stencil entries, stencil build {build:.2f} s")
+    threshold = closure.SCHUR_FROM
     for name, (C, r, W0, omega, polish, local) in zip(("rows and columns", "zero sums"),
                                                       systems, strict=False):
         times, out = {}, {}
         for way, loc in (("schur", local), ("full LU", None)):
             best = math.inf
+            # the Schur solve whatever the size (the closure takes it above SCHUR_FROM)
+            closure.SCHUR_FROM = 0 if way == "schur" else threshold
             for _ in range(args.repeat):
                 t0 = time.perf_counter()
                 out[way] = plain(C, r, W0, omega, polish, loc)
                 best = min(best, time.perf_counter() - t0)
             times[way] = best
+        closure.SCHUR_FROM = threshold
         dw = np.abs(out["schur"][0] - out["full LU"][0]).max() / np.abs(out["full LU"][0]).max()
         print(f"  {name}: {C.shape[0]} conditions; Schur {times['schur']:.3f} s, full LU "
               f"{times['full LU']:.3f} s ({times['full LU'] / times['schur']:.1f}x); "

@@ -256,6 +256,16 @@ def junction_column_blocks(brows, cols, ccls, sel, n) -> list:
     return out
 
 
+# Above this many non-zeros of C D C^T the rows' own conditions are eliminated first
+# (:class:`_SchurSolve`); below, one LU is as fast.  The two solve a singular, regularised
+# system and agree to its conditioning (~1e-10 of W), not bit for bit, and the line-based
+# emission example's trajectory is that sensitive: with the Schur solve on its stencils
+# (at most 1.2e5 non-zeros) its pinch-offs moved from t = 2532, 5888 to 2548, 5956, and at
+# t = 6896 its emitted loop was no longer recovered as a cycle (docs/dislocations.md
+# "Session 21").  An emitted line-free loop at a support of 6 a has 8.7e5 and 2.6e6.
+SCHUR_FROM = 300_000
+
+
 class _SchurSolve:
     """Solves A z = v for a symmetric positive definite A whose leading constraints are
     local to the rows of a stencil (``local``: that row for each of them, -1 for the others;
@@ -320,8 +330,8 @@ def least_change(C, r, W0, omega, polish=False, local=None):
     # (the floor keeps an all-zero K, every node pinned, finite: its z is zero)
     S = sp.diags(1.0 / np.sqrt(dg + max(1e-30 * float(dg.max()), np.finfo(float).tiny)))
     A = S @ K @ S + sp.identity(K.shape[0]) * 1e-12
-    lu = (_SchurSolve(A.tocsr(), np.asarray(local)) if local is not None and np.any(local >= 0)
-          else spla.splu(A.tocsc()))
+    schur = local is not None and np.any(np.asarray(local) >= 0) and K.nnz > SCHUR_FROM
+    lu = _SchurSolve(A.tocsr(), np.asarray(local)) if schur else spla.splu(A.tocsc())
     z = np.zeros(K.shape[0])
     W, best = W0, float(np.abs(res0).max())
     scale = max(float(np.abs(r).max()), 1.0)
