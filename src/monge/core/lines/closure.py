@@ -77,6 +77,13 @@ def row_sums(rows: np.ndarray, values: np.ndarray, m: int) -> np.ndarray:
     return np.asarray(P @ values.reshape(nnz, -1)).reshape((m, *values.shape[1:]))
 
 
+def _row_local(m: int, blocks: int, total: int) -> np.ndarray:
+    """``local`` of :func:`least_change` for a system whose first ``blocks`` blocks of ``m``
+    conditions are each on one stencil row (row a in place a of every block) and whose other
+    conditions (to ``total``) are not."""
+    return np.concatenate([np.tile(np.arange(m), blocks), np.full(total - blocks * m, -1)])
+
+
 def closure_correction(W0, omega, rows, cols, dl, xi_l, ccls, closed, m, n, sl=None, order=1,
              fixed_rows=None, fixed_cols=None, loose_rows=None, b=None, mixed=None):
     """Least-change correction: rows first-order consistent, closed classes' columns sum to 0.
@@ -131,11 +138,8 @@ def closure_correction(W0, omega, rows, cols, dl, xi_l, ccls, closed, m, n, sl=N
         ncol += 1
     C = sp.vstack(blocks).tocsr()
     r = np.concatenate(rhs)
-    # the conditions of the first len(rhs) - ncol blocks are each on one row's entries
-    nlocal = len(blocks) - ncol
-    local = np.concatenate([np.tile(np.arange(m), nlocal),
-                            np.full(C.shape[0] - nlocal * m, -1)])
-    W, best = least_change(C, r, W0, omega, local=local)
+    # the conditions of the first len(blocks) - ncol blocks are each on one row's entries
+    W, best = least_change(C, r, W0, omega, local=_row_local(m, len(blocks) - ncol, C.shape[0]))
     # The column sums alone decide the conservation of the Burgers content (sum_a b_a (x) xi_a
     # changes by sum_c R_c (x) u_c); where the full system is nearly singular (weakly linked
     # pieces of a stencil, rows that leave out a direction in which their offsets hardly
@@ -144,8 +148,8 @@ def closure_correction(W0, omega, rows, cols, dl, xi_l, ccls, closed, m, n, sl=N
     # which are always consistent, to round-off.
     zero = [blocks[0]] + (blocks[len(blocks) - ncol:] if ncol else [])
     Cz = sp.vstack(zero).tocsr()
-    local = np.concatenate([np.arange(m), np.full(Cz.shape[0] - m, -1)])
-    W, _ = least_change(Cz, np.zeros(Cz.shape[0]), W, omega, polish=True, local=local)
+    W, _ = least_change(Cz, np.zeros(Cz.shape[0]), W, omega, polish=True,
+                        local=_row_local(m, 1, Cz.shape[0]))
     best = float(np.abs(r - C @ W).max())
     return W, best
 
@@ -284,7 +288,8 @@ class _SchurSolve:
         q = order.size // m
         self.r_idx = order  # (m q): row blocks, each q consecutive
         self.c_idx = np.flatnonzero(local < 0)
-        Arr = A[order][:, order].tocsr()
+        Ar = A[order]
+        Arr = Ar[:, order].tocsr()
         pos = np.arange(order.size).reshape(m, q)
         B = np.zeros((m, q, q))
         for i in range(q):
@@ -296,7 +301,7 @@ class _SchurSolve:
         self.Ainv = sp.csr_matrix((inv.ravel(), (ii, jj)), shape=(order.size, order.size))
         self.S = None
         if self.c_idx.size:
-            self.Arc = A[order][:, self.c_idx].tocsr()
+            self.Arc = Ar[:, self.c_idx].tocsr()
             Acc = A[self.c_idx][:, self.c_idx]
             S = (Acc - self.Arc.T @ (self.Ainv @ self.Arc)).tocsc()
             self.S = spla.splu(S, permc_spec="MMD_AT_PLUS_A")
