@@ -47,11 +47,15 @@ Case keys (every invalid key is a CaseError naming it, exit code 2)::
                  support = 1.25 node_spacing (line-free: the nodal spacing h of the shape
                  functions on the monopoles, support radius h sqrt(-ln tol / gamma)),
                  resync = 0 (line-free, in [0, 1]: at each remeshing every free monopole
-                 moves, normal to its line element, by this fraction of the way to where
-                 its own line element and its neighbours' place it; the line elements,
-                 and so the content, are untouched; 1 with support = 4.5 core_radius and
-                 max_spacing = 0.48 core_radius holds a pinned source in one piece through
-                 its activation, docs/dislocations.md "Activation stress"),
+                 moves by this fraction of the way to the positions that the line
+                 elements give the monopoles: the least-squares fit, pins held, of
+                 x_c - x_a = (xi_a + xi_c)/2 over every pair of neighbours along a line,
+                 one sparse solve; the line elements, and so the content, are untouched;
+                 1 with support = 4.5 core_radius and max_spacing = 0.48 core_radius holds
+                 a pinned source in one piece through its activation, and removes the
+                 drift between positions and line elements that a reconnection leaves,
+                 docs/dislocations.md "Activation stress", "Emission on the line-free
+                 scheme"),
                  smooth = 0 (line-free, in [0, 1]: at each remeshing, before resync, every
                  free monopole with free neighbours ahead and behind takes smooth / 8 of
                  its length times the second difference of the unit tangents, t+ + t- -

@@ -203,36 +203,52 @@ def test_nodal_rows_move_the_line_next_to_a_pin_by_its_own_displacement():
     assert np.abs(x0[near] - x[near] - u[near]).max() / np.abs(u).max() > 3 * leak
 
 
+def _chord_circle(R: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A circle of radius R in z = 0 cut into n equal chords: line elements the chords,
+    positions their midpoints (where the line elements place them), b = e_x."""
+    th = 2 * math.pi * np.arange(n + 1) / n
+    v = R * np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=1)
+    return 0.5 * (v[1:] + v[:-1]), np.tile([1.0, 0.0, 0.0], (n, 1)), np.diff(v, axis=0)
+
+
 def test_positions_drawn_back_to_their_line_elements_keep_the_content_exactly():
-    """``measure.resync_positions`` (docs/dislocations.md "Pinned lines", "the closure
-    feedback"): the line elements are not touched, so the content sum_a b_a (x) xi_a is the
-    same array bit for bit, and pinned monopoles stay put; on a circle cut into monopoles at
-    the midpoints of equal chords (positions and line elements consistent) each monopole is
-    already where its neighbours' line elements place it, up to the chord's sagitta error
-    (the midpoints of neighbouring chords are (l/2)(1 + cos(l/R)) apart along the chord,
-    O(l^3/R^2)); a monopole pushed off the line normal to it is drawn back by the rate times
-    its offset (its own line element and its neighbours' do not move with it)."""
-    from monge.core.lines import circular_loop
+    """``measure.resync_positions`` (docs/dislocations.md "Emission on the line-free scheme",
+    session 22): the line elements are not touched, so the content sum_a b_a (x) xi_a is the
+    same array bit for bit, and pinned monopoles stay put, bit for bit.  On a circle cut into
+    chords with the monopoles at their midpoints (R = 10, 180 monopoles, three pinned) every
+    link is satisfied, so nothing moves beyond round-off (the links' Laplacian has condition
+    ~n^2).  A smooth offset of the positions, a radial wave of two periods round the loop
+    (90 spacings, which one local sweep corrects by only ~(2 pi / 90)^2 = 0.5 % of it), and a
+    single monopole pushed off the line are both drawn back by the rate, up to the weak tie
+    to the old positions (RESYNC_TIE over the wave's eigenvalue, < 1e-6 of the offset).  A
+    loop with no pin keeps its centroid to round-off."""
     from monge.solvers.dislocations import measure as ms
 
     R, n = 10.0, 180
-    x, b, xi = circular_loop([0, 0, 0], [0, 0, 1], R, [1.0, 0, 0], n)
+    x, b, xi = _chord_circle(R, n)
     pinned = np.zeros(n, bool)
     pinned[:3] = True
     l = 2 * R * math.sin(math.pi / n)
     xi0 = xi.copy()
+    rnd = 1e-16 * n**2 * R
     x1 = ms.resync_positions(x, b, xi, pinned, 2.5 * l, 0.5)
     np.testing.assert_array_equal(x1[pinned], x[pinned])
-    assert np.abs(x1 - x).max() < 2 * l**3 / R**2
-    a, eps = 90, 0.05 * l
-    nrm = np.cross([0, 0, 1.0], xi[a] / np.linalg.norm(xi[a]))
-    xp = x.copy()
-    xp[a] += eps * nrm
-    x2 = ms.resync_positions(xp, b, xi, pinned, 2.5 * l, 0.5)
-    back = float(np.dot(x2[a] - xp[a], nrm))
-    # the same sagitta error as above on top of the drawn-back offset
-    np.testing.assert_allclose(back, -0.5 * eps, rtol=0, atol=2 * l**3 / R**2)
+    assert np.abs(x1 - x).max() < rnd
+    radial = x / np.linalg.norm(x, axis=1)[:, None]
+    th = np.arctan2(x[:, 1], x[:, 0])
+    for offset in (0.3 * l * np.sin(2 * th)[:, None] * radial,  # the smooth drift
+                   np.where(np.arange(n)[:, None] == 90, 0.05 * l * radial, 0.0)):
+        offset[pinned] = 0.0
+        x2 = ms.resync_positions(x + offset, b, xi, pinned, 2.5 * l, 0.5)
+        np.testing.assert_array_equal(x2[pinned], x[pinned])
+        eps = np.abs(offset).max()
+        assert np.abs(x2 - (x + 0.5 * offset)).max() < 1e-6 * eps + rnd
     np.testing.assert_array_equal(xi, xi0)  # the line elements, hence the content, untouched
+    free = np.zeros(n, bool)
+    wave = 0.2 * l * np.cos(3 * th)[:, None] * radial
+    x3 = ms.resync_positions(x + wave, b, xi, free, 2.5 * l, 1.0)
+    np.testing.assert_allclose(x3.mean(0), (x + wave).mean(0), rtol=0, atol=rnd)
+    assert np.abs(x3 - x - (x + wave - x).mean(0)).max() < 1e-6 * 0.2 * l + rnd
 
 
 def test_smoothing_the_line_elements_removes_a_zigzag_and_keeps_the_content():
@@ -479,7 +495,7 @@ def test_line_free_source_is_activated_at_1_4_tau_hl_by_its_apex_without_outrunn
 
 @pytest.mark.long  # about 8.5 min of one core (600 steps)
 def test_the_line_free_source_emits_its_first_loop():
-    """examples/frank_read_emission_line_free.toml as shipped (to t = 2 400): the source bows
+    """examples/frank_read_emission_line_free.toml to t = 2 400: the source bows
     out, wraps round its pins, its arms annihilate behind them, and a closed loop pinches off
     while the source re-forms between its pins (docs/dislocations.md "Emission on the
     line-free scheme").  Independent of the line order, on the measure's clusters (monopoles
@@ -492,7 +508,7 @@ def test_the_line_free_source_emits_its_first_loop():
     from monge.case import load_case
     from monge.solvers.dislocations import measure as ms
 
-    case = load_case("examples/frank_read_emission_line_free.toml")
+    case = load_case("examples/frank_read_emission_line_free.toml", ["time.end=2400"])
     L = case.loops[0].length
     model, st = dd.init(case)
     while st.t < case.time.end - 1e-9:

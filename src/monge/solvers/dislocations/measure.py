@@ -58,6 +58,7 @@ import numba as nb
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
+from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from monge.core.lines import multiplicity_classes
@@ -553,28 +554,65 @@ def _along(x, b, xi, pinned, reach):
     return t, ahead, behind, live
 
 
+RESYNC_TIE = 1e-9  # resync_positions: the weak tie of every free monopole to where it is, which
+# fixes the translation of a line with no pin (and holds a monopole with no neighbour) and
+# damps a wave of N monopoles by at most 1e-9 / (2 pi / N)^2: 1e-3 for N = 6 000
+
+
 def resync_positions(x, b, xi, pinned, reach, rate):
-    """Positions drawn towards consistency with the line elements: the measure's positions and
-    line elements are updated by N and by W, which the column closure makes differ where the
-    line is uneven, and nothing else brings them back.  For a free monopole a with its nearest
-    neighbours c+ ahead and c- behind along t_a (one Burgers vector, about its sense, within
-    ``reach`` and 60 degrees of the tangent: no line order), the line elements place it at
-    p+ = x_c+ - (xi_a + xi_c+)/2 and p- = x_c- + (xi_a + xi_c-)/2; it moves by ``rate`` of the
-    part of (p+ + p-)/2 - x_a normal to t_a.  The line elements are not touched, so the
-    content sum_a b_a (x) xi_a is unchanged exactly."""
+    r"""Positions drawn towards the places their line elements give them, the line elements
+    (and so the content sum_a b_a (x) xi_a) untouched.  The transport moves positions by the
+    map N and line elements by its gradient W, which the column closure corrects where the
+    line is uneven, so the two drift apart, and nothing else in the step brings them back.
+
+    The neighbours along the line (:func:`_along`: one Burgers vector, about its sense,
+    within ``reach`` and 60 degrees of the tangent; no line order) make links (a, c), c ahead
+    of a, along which the line elements place c at x_a + (xi_a + xi_c)/2.  The positions that
+    best satisfy every link at once, pinned monopoles held,
+
+        min sum_links |x_c - x_a - (xi_a + xi_c)/2|^2 + RESYNC_TIE sum_free |x_a - x_a^0|^2,
+
+    are one sparse solve of the links' graph Laplacian, and each free monopole moves by
+    ``rate`` of the way there.  One local sweep (each monopole to the mean of what its two
+    neighbours' links say, the rule until session 22) corrects a wave of k per spacing by
+    only ~(k l)^2 of it: the smooth drift that a reconnection leaves between the positions and
+    the line elements (0.5-0.8 a over the re-formed Frank-Read source's 66 a, against 0.1 a
+    before the first pinch-off) stayed, and the second loop's front kinked from it
+    (docs/dislocations.md "Emission on the line-free scheme").  Links that disagree with the
+    positions by more than their mean length (two lines that happen to neighbour each other)
+    are left out.  Positions and line elements that agree (chord midpoints and chords) are
+    kept to round-off; a line with no pin keeps its centroid."""
     m = x.shape[0]
     if m < 3 or rate <= 0.0:
         return x
-    t, ahead, behind, live = _along(x, b, xi, pinned, reach)
-    if not np.any(live):
+    pinned = np.asarray(pinned, bool)
+    _t, ahead, behind, _live = _along(x, b, xi, pinned, reach)
+    me = np.arange(m)
+    i = np.concatenate([me[ahead >= 0], behind[behind >= 0]])
+    j = np.concatenate([ahead[ahead >= 0], me[behind >= 0]])
+    key = np.unique(i * m + j)
+    i, j = key // m, key % m
+    d = 0.5 * (xi[i] + xi[j])
+    r = d - (x[j] - x[i])  # what each link asks of the positions
+    mean = 0.5 * (np.linalg.norm(xi[i], axis=1) + np.linalg.norm(xi[j], axis=1))
+    ok = ~(pinned[i] & pinned[j]) & (np.linalg.norm(r, axis=1) < mean)
+    i, j, r = i[ok], j[ok], r[ok]
+    if i.size == 0:
         return x
-    i = np.flatnonzero(live)
-    pp = x[ahead[i]] - 0.5 * (xi[i] + xi[ahead[i]])
-    pm = x[behind[i]] + 0.5 * (xi[i] + xi[behind[i]])
-    dv = 0.5 * (pp + pm) - x[i]
-    dv -= np.einsum("ki,ki->k", dv, t[i])[:, None] * t[i]
+    free = np.flatnonzero(~pinned)
+    col = np.full(m, -1, np.int64)
+    col[free] = np.arange(free.size)
+    k = np.arange(i.size)
+    fi, fj = col[i] >= 0, col[j] >= 0
+    D = sp.csr_matrix((np.concatenate([-np.ones(fi.sum()), np.ones(fj.sum())]),
+                       (np.concatenate([k[fi], k[fj]]), np.concatenate([col[i[fi]], col[j[fj]]]))),
+                      shape=(i.size, free.size))
+    # the move dv of the free monopoles: (D^T D + tie I) dv = D^T r (the pinned ends are
+    # fixed, so they enter only through r)
+    A = (D.T @ D + RESYNC_TIE * sp.identity(free.size, format="csr")).tocsc()
+    dv = splu(A, permc_spec="MMD_AT_PLUS_A").solve(np.asarray(D.T @ r))
     x = x.copy()
-    x[i] += rate * dv
+    x[free] += rate * dv
     return x
 
 
