@@ -103,6 +103,46 @@ def source_sagitta(x, xi, b, line, pinned, pins) -> float:
     return float(np.linalg.norm(r - np.outer(r @ d, d), axis=1).max())
 
 
+def cluster_sagitta(x, b, pinned, pins, reach: float) -> float:
+    """:func:`source_sagitta` on the measure alone, for the line-free scheme (no line order):
+    the largest distance from the chord through ``pins`` of the free monopoles in the clusters
+    of the measure (:func:`monge.solvers.dislocations.measure.clusters`, monopoles of one
+    Burgers vector within ``reach`` of each other) that hold a pinned monopole; 0 where none
+    holds a free one.
+
+    >>> from monge.core.lines import straight_chain
+    >>> x, b, xi = straight_chain([0, 0, 0], [0, 1.0, 0], 4.0, [0, 1.0, 0], 8)
+    >>> x[3, 0] = 0.25
+    >>> cluster_sagitta(x, b, np.arange(8) % 7 == 0, [[0, -2, 0], [0, 2, 0]], 1.0)
+    0.25
+    """
+    from monge.solvers.dislocations.measure import clusters
+
+    pins = np.asarray(pins, float)
+    pinned = np.asarray(pinned, bool)
+    lab = clusters(x, b, reach)
+    free = np.isin(lab, np.unique(lab[pinned])) & ~pinned
+    if not free.any():
+        return 0.0
+    d = unit(pins[1] - pins[0])
+    r = x[free] - pins[0]
+    return float(np.linalg.norm(r - np.outer(r @ d, d), axis=1).max())
+
+
+def glide_loop_speed(radius: float, material, burgers, normal, tau: float) -> float:
+    """Normal speed of a circular glide loop of ``radius`` under the resolved shear ``tau``
+    (outwards positive), with linear drag: (tau |b| + f_self(R)) / B, f_self the elastic
+    self-force per length (:func:`loop_self_force_reference`) less the core line energy's
+    core_energy mu b^2 / R (``material``: a case's dislocation material).  The reference that
+    an emitted loop's mean normal velocity dA/dt / length is checked against."""
+    b = float(np.linalg.norm(burgers))
+    mu = material.shear_modulus
+    f = (loop_self_force_reference(radius, burgers, normal, mu, material.poisson_ratio,
+                                   material.core_radius)
+         - material.core_energy * mu * b * b / radius)
+    return (tau * b + f) / material.drag
+
+
 def _loop_split(burgers, normal) -> tuple[float, float]:
     nrm = unit(normal, "normal")
     bv = np.asarray(burgers, dtype=np.float64).reshape(3)
@@ -409,3 +449,84 @@ class SourceActivation:
             if self.h_end < self.REST_H * length:
                 self.verdict = "at rest"
         return self.verdict
+
+
+class EmissionWatch:
+    """A Frank-Read source's emissions and its emitted loops' speed, step by step (the
+    repeated-emission tests of both transport schemes: docs/dislocations.md "Repeated
+    emission", "Emission on the line-free scheme").
+
+    An emission is the step where the source's sagitta h (:func:`source_sagitta`, or
+    :func:`cluster_sagitta` on the measure) drops from beyond 2 L to below L: the loop has
+    pinched off and the source re-formed between its pins.  At each of ``ages`` after an
+    emission and again ``span`` later, ``loop()`` gives the emitted loop's slipped area A and
+    length l; their mean normal velocity dA/dt / l over the span is divided by ``reference(R)``
+    (:func:`glide_loop_speed`) at the radius R of the mean area: one ratio per age in
+    ``ratios`` as (R, ratio).
+
+    >>> w = EmissionWatch(20.0, lambda R: 1.0, ages=(10.0,), span=2.0)
+    >>> area = lambda t: math.pi * (50.0 + (t - 60.0)) ** 2  # a circle growing at speed 1
+    >>> for t, h in ((40.0, 50.0), (50.0, 5.0), (60.0, 8.0), (62.0, 9.0)):
+    ...     R = 50.0 + (t - 60.0)
+    ...     w.observe(t, h, lambda: (area(t), 2 * math.pi * R))
+    >>> w.emissions, [round(r, 12) for _, r in w.ratios]
+    ([50.0], [1.0])
+    """
+
+    def __init__(self, length: float, reference, ages=(600.0, 900.0), span: float = 40.0):
+        self.length = float(length)
+        self.reference = reference
+        self.ages = tuple(float(a) for a in ages)
+        self.span = float(span)
+        self.emissions: list[float] = []
+        self.ratios: list[tuple[float, float]] = []
+        self._h = 0.0
+        self._probe: tuple[float, tuple[float, float]] | None = None
+
+    def observe(self, t: float, sagitta: float, loop) -> None:
+        """Take the time and the source's sagitta after a step; ``loop`` is called (for
+        (area, length) of the emitted loop) only at the probe times."""
+        if self._h > 2 * self.length and sagitta < self.length:
+            self.emissions.append(float(t))
+        self._h = sagitta
+        age = t - self.emissions[-1] if self.emissions else -1.0
+        if self._probe is None and any(abs(age - a) < 1e-9 for a in self.ages):
+            self._probe = (float(t), loop())
+        elif self._probe is not None and abs(t - self._probe[0] - self.span) < 1e-9:
+            (a0, l0), (a1, l1) = self._probe[1], loop()
+            R = math.sqrt(0.5 * (a0 + a1) / math.pi)
+            v = (a1 - a0) / self.span / (0.5 * (l0 + l1))
+            self.ratios.append((R, v / self.reference(R)))
+            self._probe = None
+
+
+def step_invariants_hold(diagnostics: dict, step: int, b, xi) -> bool:
+    """The invariants of a dislocation run after ``step`` steps: the Burgers content within the
+    gamma_n bound per step (:func:`content_roundoff`), the weak closedness at round-off and no
+    content removed (debris gives its content to a line)."""
+    d = diagnostics
+    return (d["burgers_content_drift"] <= (step + 1) * content_roundoff(b, xi)
+            and d["closedness_residual"] < 1e-12 and d["removed_content"] == 0.0)
+
+
+def follow_emission(model, st, end: float, dt: float, watch: EmissionWatch, sagitta, loop,
+                    on_step=None):
+    """Step a Frank-Read source to ``end`` with fixed ``dt``, feeding ``watch`` the sagitta
+    ``sagitta(st)`` and, at its probe times, ``loop(st)`` = (area, length) of the emitted loop;
+    ``on_step(st, diagnostics)`` sees every step.  Returns (state, last diagnostics, the steps
+    that broke :func:`step_invariants_hold` as (t, drift, closedness, removed content))."""
+    import functools
+
+    import monge.solvers.dislocations as dd
+
+    broken, d = [], {}
+    while st.t < end - 1e-9:
+        st = dd.step(model, st, dt)
+        d = dd.diagnostics(model, st)
+        if not step_invariants_hold(d, st.step, st.b, st.xi):
+            broken.append((st.t, d["burgers_content_drift"], d["closedness_residual"],
+                           d["removed_content"]))
+        if on_step is not None:
+            on_step(st, d)
+        watch.observe(st.t, sagitta(st), functools.partial(loop, st))
+    return st, d, broken

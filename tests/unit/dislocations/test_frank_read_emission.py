@@ -207,11 +207,6 @@ def emission_run():
     m = case.material
     tau = -case.stress[3]  # sigma_23 = -tau: +tau b outwards on the emitted loop
 
-    def f_self(R):  # per unit length, as in the glide-loop test: elastic + core c mu b^2
-        return (vd.loop_self_force_reference(R, spec.burgers, spec.normal, m.shear_modulus,
-                                             m.poisson_ratio, m.core_radius)
-                - m.core_energy / R)
-
     def emitted(st):  # the slipped area and length of the largest pinless cycle
         found, _ = cycles(line_order(st.x, st.xi, st.b, st.line, st.pinned))
         loops = [c for c in found if not st.pinned[c].any()]
@@ -224,34 +219,22 @@ def emission_run():
                      (st.step + 1) * content_roundoff(st.b, st.xi)))
         return area, float(np.linalg.norm(st.xi[c], axis=1).sum())
 
-    emissions, h_prev, ratios, probe, broken, widest, gaps = [], 0.0, [], None, [], 0.0, []
-    while st.t < case.time.end - 1e-9:
-        st = dd.step(model, st, case.time.dt)
-        d = dd.diagnostics(model, st)
-        if not (d["burgers_content_drift"] <= (st.step + 1) * content_roundoff(st.b, st.xi)
-                and d["closedness_residual"] < 1e-12 and d["removed_content"] == 0.0):
-            broken.append((st.t, d["burgers_content_drift"], d["closedness_residual"],
-                           d["removed_content"]))
-        widest = max(widest, d["open_content"])  # reported: pieces out of order count too
-        h = vd.source_sagitta(st.x, st.xi, st.b, st.line, st.pinned, pins)
-        if h_prev > 2 * L and h < L:
-            emissions.append(st.t)
-        h_prev = h
-        # the emitted loop's mean normal velocity dA/dt / length over 40 time units, 600 and
-        # 900 after each pinch-off (R ~ 90-110 a), against M (tau b + f_self(R)) of a
-        # circular glide loop of its area (M = 1/B, b = 1)
-        age = st.t - emissions[-1] if emissions else -1.0
-        if probe is None and any(abs(age - a) < 1e-9 for a in (600.0, 900.0)):
-            probe = (st.t, emitted(st))
-        elif probe is not None and abs(st.t - probe[0] - 40.0) < 1e-9:
-            now = emitted(st)
-            (a0, l0), (a1, l1) = probe[1], now
-            R = math.sqrt(0.5 * (a0 + a1) / math.pi)
-            v = (a1 - a0) / 40.0 / (0.5 * (l0 + l1))
-            ratios.append((R, v / ((tau + f_self(R)) / m.drag)))
-            probe = None
+    # the emitted loop's mean normal velocity dA/dt / length over 40 time units, 600 and 900
+    # after each pinch-off (R ~ 90-110 a), against a circular glide loop of its area
+    watch = vd.EmissionWatch(L, lambda R: vd.glide_loop_speed(R, m, spec.burgers,
+                                                                spec.normal, tau))
+    widest, gaps = [0.0], []
+
+    def widen(st, d):  # reported: pieces out of order count too
+        widest[0] = max(widest[0], d["open_content"])
+
+    st, d, broken = vd.follow_emission(
+        model, st, case.time.end, case.time.dt, watch,
+        lambda st: vd.source_sagitta(st.x, st.xi, st.b, st.line, st.pinned, pins), emitted,
+        widen)
+    emissions, ratios = watch.emissions, watch.ratios
     print(f"emissions at t = {emissions}, drift {d['burgers_content_drift']:.2e}, largest "
-          f"open content {widest:.2e}, emitted loops open by {[g for _, g, _ in gaps]}; "
+          f"open content {widest[0]:.2e}, emitted loops open by {[g for _, g, _ in gaps]}; "
           f"emitted loop velocity "
           f"/ glide-loop reference "
           f"(R, ratio): {ratios}")
