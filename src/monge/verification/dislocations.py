@@ -460,9 +460,9 @@ class EmissionWatch:
     :func:`cluster_sagitta` on the measure) drops from beyond 2 L to below L: the loop has
     pinched off and the source re-formed between its pins.  At each of ``ages`` after an
     emission and again ``span`` later, ``loop()`` gives the emitted loop's slipped area A and
-    length l; their mean normal velocity dA/dt / l over the span is divided by ``reference(R)``
-    (:func:`glide_loop_speed`) at the radius R of the mean area: one ratio per age in
-    ``ratios`` as (R, ratio).
+    length l (None where there is none: that probe gives no ratio); their mean normal
+    velocity dA/dt / l over the span is divided by ``reference(R)`` (:func:`glide_loop_speed`)
+    at the radius R of the mean area: one ratio per age in ``ratios`` as (R, ratio).
 
     >>> w = EmissionWatch(20.0, lambda R: 1.0, ages=(10.0,), span=2.0)
     >>> area = lambda t: math.pi * (50.0 + (t - 60.0)) ** 2  # a circle growing at speed 1
@@ -491,13 +491,17 @@ class EmissionWatch:
         self._h = sagitta
         age = t - self.emissions[-1] if self.emissions else -1.0
         if self._probe is None and any(abs(age - a) < 1e-9 for a in self.ages):
-            self._probe = (float(t), loop())
+            start = loop()
+            self._probe = None if start is None else (float(t), start)
         elif self._probe is not None and abs(t - self._probe[0] - self.span) < 1e-9:
-            (a0, l0), (a1, l1) = self._probe[1], loop()
+            (a0, l0), end = self._probe[1], loop()
+            self._probe = None
+            if end is None:  # the loop has gone (absorbed): no ratio, which the tests count
+                return
+            a1, l1 = end
             R = math.sqrt(0.5 * (a0 + a1) / math.pi)
             v = (a1 - a0) / self.span / (0.5 * (l0 + l1))
             self.ratios.append((R, v / self.reference(R)))
-            self._probe = None
 
 
 def step_invariants_hold(diagnostics: dict, step: int, b, xi) -> bool:
