@@ -31,6 +31,7 @@ True
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -98,8 +99,13 @@ def source_sagitta(x, xi, b, line, pinned, pins) -> float:
     if not held:
         return 0.0
     free = np.concatenate([c[~pinned[c]] for c in held])
+    return _from_chord(x[free], pins)
+
+
+def _from_chord(points, pins) -> float:
+    """The largest distance of ``points`` from the line through the two ``pins``."""
     d = unit(pins[1] - pins[0])
-    r = x[free] - pins[0]
+    r = points - pins[0]
     return float(np.linalg.norm(r - np.outer(r @ d, d), axis=1).max())
 
 
@@ -124,9 +130,7 @@ def cluster_sagitta(x, b, pinned, pins, reach: float) -> float:
     free = np.isin(lab, np.unique(lab[pinned])) & ~pinned
     if not free.any():
         return 0.0
-    d = unit(pins[1] - pins[0])
-    r = x[free] - pins[0]
-    return float(np.linalg.norm(r - np.outer(r @ d, d), axis=1).max())
+    return _from_chord(x[free], pins)
 
 
 def glide_loop_speed(radius: float, material, burgers, normal, tau: float) -> float:
@@ -519,8 +523,6 @@ def follow_emission(model, st, end: float, dt: float, watch: EmissionWatch, sagi
     ``sagitta(st)`` and, at its probe times, ``loop(st)`` = (area, length) of the emitted loop;
     ``on_step(st, diagnostics)`` sees every step.  Returns (state, last diagnostics, the steps
     that broke :func:`step_invariants_hold` as (t, drift, closedness, removed content))."""
-    import functools
-
     import monge.solvers.dislocations as dd
 
     broken, d = [], {}
