@@ -33,8 +33,10 @@ import functools
 import numpy as np
 import pytest
 
+# the keys the bracket was measured with (session 19): the orientation filter off, as it was
+# by default then (its default is now 1, as in EMISSION, which gives the same bracket)
 LINE_FREE = {"max_spacing": 0.48, "min_spacing": 0.16, "target_spacing": 0.32,
-             "support": 4.5, "resync": 1.0}
+             "support": 4.5, "resync": 1.0, "smooth": 0.0}
 # the transport keys of examples/frank_read_emission_line_free.toml
 EMISSION = {**LINE_FREE, "support": 6.0, "smooth": 1.0, "closure_metric": 0.25}
 KEYS = {"activation": LINE_FREE, "emission": EMISSION}

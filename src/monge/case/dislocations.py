@@ -35,9 +35,10 @@ Case keys (every invalid key is a CaseError naming it, exit code 2)::
                  lattice_parameter (slip_systems = "bcc-110" only; default 2/sqrt(3), so that
                  1/2 <111> has length 1): every loop's Burgers vector must be a BCC lattice
                  vector (a0/2) [h, k, l], h, k, l all odd or all even
-    [transport]  scheme = "line-based" (default) | "line-free" (the seeds' method of
-                 monopoles: every monopole is a node, no line order, remeshing and topology
-                 changes on the measure; docs/dislocations.md "Line-free scheme"),
+    [transport]  scheme = "line-free" (default: the seeds' method of monopoles, every
+                 monopole is a node, no line order, remeshing and topology changes on the
+                 measure; docs/dislocations.md "Line-free scheme") | "line-based" (each
+                 line kept in order, with transport nodes placed along it),
                  reconnect = true (line-free) | false (line-based): monopoles of opposite
                  b (x) xi closer than capture_radius = 0.5 max_spacing (and than half their
                  mean length) annihilate and the lines reconnect across them (on the
@@ -46,7 +47,7 @@ Case keys (every invalid key is a CaseError naming it, exit code 2)::
                  |b1 + b2|^2 < |b1|^2 + |b2|^2 says it lowers the energy),
                  support = 1.25 node_spacing (line-free: the nodal spacing h of the shape
                  functions on the monopoles, support radius h sqrt(-ln tol / gamma)),
-                 resync = 0 (line-free, in [0, 1]: at each remeshing every free monopole
+                 resync = 1 (line-free only, in [0, 1]: at each remeshing every free monopole
                  moves by this fraction of the way to the positions that the line
                  elements give the monopoles: the least-squares fit, pins held, of
                  x_c - x_a = (xi_a + xi_c)/2 over every pair of neighbours along a line,
@@ -56,7 +57,7 @@ Case keys (every invalid key is a CaseError naming it, exit code 2)::
                  drift between positions and line elements that a reconnection leaves,
                  docs/dislocations.md "Activation stress", "Emission on the line-free
                  scheme"),
-                 smooth = 0 (line-free, in [0, 1]: at each remeshing, before resync, every
+                 smooth = 1 (line-free only, in [0, 1]: at each remeshing, before resync, every
                  free monopole with free neighbours ahead and behind takes smooth / 8 of
                  its length times the second difference of the unit tangents, t+ + t- -
                  2 t, and each neighbour gives half of it back: a filter of the line
@@ -211,7 +212,7 @@ class Crystal:
 class TransportSpec:
     """``[transport]``: the line stencil, its nodes, the remeshing and the step limits."""
 
-    shape: str = "lme"
+    shape: str = "gaussian"
     gamma: float = 1.8
     tol: float = 1e-6
     h_factor: float = 2.0
@@ -226,13 +227,13 @@ class TransportSpec:
     max_turn: float = 30.0
     respace: bool = True
     target_spacing: float = 0.6
-    scheme: str = "line-based"
+    scheme: str = "line-free"
     capture_radius: float = 0.5
     junctions: bool = True
     support: float = 2.5
-    reconnect: bool = False
-    resync: float = 0.0
-    smooth: float = 0.0
+    reconnect: bool = True
+    resync: float = 1.0
+    smooth: float = 1.0
     closure_metric: float = 1.0
 
     @property
@@ -439,7 +440,7 @@ def _parse_material(t: Table) -> DislocationMaterial:
 
 def _parse_transport(t: Table, mat: DislocationMaterial) -> TransportSpec:
     max_sp = t.number("max_spacing", mat.core_radius, gt=0)
-    scheme = t.choice("scheme", SCHEMES, "line-based")
+    scheme = t.choice("scheme", SCHEMES, "line-free")
     node_spacing = t.number("node_spacing", 2.0 * mat.core_radius, ge=0)
     support = 1.25 * node_spacing
     if support == 0 and not t.has("support"):  # node_spacing = 0: every monopole a node
@@ -469,8 +470,8 @@ def _parse_transport(t: Table, mat: DislocationMaterial) -> TransportSpec:
         junctions=t.boolean("junctions", True),
         reconnect=t.boolean("reconnect", scheme == "line-free"),
         support=t.number("support", support, gt=0),
-        resync=t.number("resync", 0.0, ge=0, le=1),
-        smooth=t.number("smooth", 0.0, ge=0, le=1),
+        resync=t.number("resync", 1.0 if scheme == "line-free" else 0.0, ge=0, le=1),
+        smooth=t.number("smooth", 1.0 if scheme == "line-free" else 0.0, ge=0, le=1),
         closure_metric=t.number("closure_metric", 1.0, gt=0, le=2),
     )
     for key in ("resync", "smooth"):

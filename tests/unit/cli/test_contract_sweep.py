@@ -107,13 +107,25 @@ def test_a_loop_below_the_collapse_radius_is_refused_naming_its_radius():
     assert load_case(_loops(0.5, remesh=False)).transport.remesh is False
 
 
+def test_a_case_that_names_no_scheme_runs_line_free_with_its_remeshing_filters():
+    # issue 18: the seeds' line-free scheme is the default; each scheme's own defaults follow
+    tr = load_case(_loops(10.0)).transport
+    assert (tr.scheme, tr.shape, tr.reconnect, tr.resync, tr.smooth) == (
+        "line-free", "gaussian", True, 1.0, 1.0)
+    tr = load_case(_loops(10.0, scheme="line-based")).transport
+    assert (tr.scheme, tr.shape, tr.reconnect, tr.resync, tr.smooth) == (
+        "line-based", "lme", False, 0.0, 0.0)
+    with pytest.raises(CaseError, match=r"^transport\.resync: is for transport\.scheme"):
+        load_case(_loops(10.0, scheme="line-based", resync=0.5))
+
+
 def test_node_spacing_zero_names_the_support_only_where_the_scheme_uses_it():
     # node_spacing = 0 (every monopole a node) was refused as "transport.support: must be
     # > 0", a key not in the case, even by the line-based scheme, which has no support
-    case = load_case(_loops(10.0, node_spacing=0))
+    case = load_case(_loops(10.0, node_spacing=0, scheme="line-based"))
     assert case.transport.node_spacing == 0 and case.transport.support > 0
     with pytest.raises(CaseError, match=r"^transport\.support: missing: its default"):
-        load_case(_loops(10.0, node_spacing=0, scheme="line-free"))
+        load_case(_loops(10.0, node_spacing=0))  # the default scheme, line-free
     assert load_case(_loops(10.0, node_spacing=0, scheme="line-free",
                             support=2.5)).transport.support == 2.5
 

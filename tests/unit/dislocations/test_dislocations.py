@@ -38,6 +38,9 @@ MAT = {"shear_modulus": 1.0, "poisson_ratio": 0.3, "core_radius": 1.0, "drag": 1
 
 
 def glide_case(radius=10.0, n=128, sigma13=0.0, dt=0.5, **transport):
+    """A glide loop on z = 0; the line-based scheme unless ``transport`` names another (this
+    file's references were measured on it; the line-free ones are in test_line_free.py)."""
+    transport = {"scheme": "line-based", **transport}
     return {"problem": "dislocations", "name": "t", "material": dict(MAT),
             "loops": [{"kind": "glide", "radius": radius, "center": [0.0, 0.0, 0.0],
                        "normal": [0.0, 0.0, 1.0], "burgers": [1.0, 0.0, 0.0],
@@ -394,7 +397,8 @@ def _frank_read_case(L: float, tau: float) -> dict:
             "loops": [{"kind": "frank-read", "length": L, "normal": [0, 0, 1.0],
                        "direction": [0, 1.0, 0], "burgers": [0, 1.0, 0],
                        "monopoles": int(L / 0.75)}],
-            "loading": {"stress": [0, 0, 0, -tau, 0, 0]}, "transport": {"max_step": 1.0},
+            "loading": {"stress": [0, 0, 0, -tau, 0, 0]},
+            "transport": {"scheme": "line-based", "max_step": 1.0},
             "time": {"end": 1e9, "dt": 1.0}, "output": {"vtk": False, "plot": False}}
 
 

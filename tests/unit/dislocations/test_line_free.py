@@ -450,7 +450,9 @@ def test_blended_values_stop_the_kink_at_the_support_radius_of_pins(monkeypatch)
     it grows on next to the pins to ~25 degrees by step 110, measured, not asserted here;
     the bowed arc itself turns by l k ~ 1.4 degrees between neighbours: the blend does not make
     the line fully smooth next to its pins, docs/dislocations.md "Line-free scheme").
-    Invariants at round-off in both."""
+    Invariants at round-off in both.  The remeshing's filters are off here (``resync`` =
+    ``smooth`` = 0), so that only the stencil's rule differs: with their defaults (1) both
+    rules keep the kink at 3.2-3.3 degrees (measured)."""
     import monge.core.lines.stencil as stc
     from monge.verification.dislocations import frank_read_activation_stress
 
@@ -460,7 +462,8 @@ def test_blended_values_stop_the_kink_at_the_support_radius_of_pins(monkeypatch)
             "loops": [{"kind": "frank-read", "length": L, "normal": [0, 0, 1.0],
                        "direction": [0, 1.0, 0], "burgers": [0, 1.0, 0], "monopoles": 40}],
             "loading": {"stress": [0, 0, 0, -tau, 0, 0]},
-            "transport": {"scheme": "line-free", "max_step": 1.0},
+            "transport": {"scheme": "line-free", "max_step": 1.0, "resync": 0.0,
+                          "smooth": 0.0},
             "time": {"end": 1e9, "dt": 1.0}, "output": {"vtk": False, "plot": False}}
     import monge.solvers.dislocations.transport as dtr
 

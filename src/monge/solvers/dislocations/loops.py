@@ -73,7 +73,7 @@ def _arms(nrm: np.ndarray, d: np.ndarray, scheme: str):
     return [(c * nrm + s * e, c * nrm + s * e, 0.5), (c * nrm - s * e, c * nrm - s * e, 0.5)]
 
 
-def loop_monopoles(spec: LoopSpec, scheme: str = "line-based"):
+def loop_monopoles(spec: LoopSpec, scheme: str = "line-free"):
     """(x, b, xi, normals, pinned, inert) of one [[loops]] entry (``scheme``: the transport
     scheme, which picks the arms of a Frank-Read source, :data:`ARMS`; ``inert``: the closing
     sides of a source with ``arms = "inert"``, which take no part in the elastic energy)."""
