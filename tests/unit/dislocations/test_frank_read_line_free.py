@@ -285,6 +285,50 @@ def test_smoothing_the_line_elements_removes_a_zigzag_and_keeps_the_content():
         np.testing.assert_array_equal(out[pinned], xz[pinned])
 
 
+def test_smoothing_leaves_the_line_elements_next_to_another_burgers_vector_or_glide_plane():
+    """``measure.smooth_line_elements`` exchanges nothing where lines of another Burgers vector
+    are within its reach (a junction: there it raised the stencil defect of
+    examples/bcc_grain_line_free_junction.toml 1e3-fold) nor across a change of glide plane
+    (a cross-slipped screw part, where the exchange would turn a line element out of its
+    plane): a zigzag on a circle is left there bit for bit, removed elsewhere, and b = -b
+    (one line of opposite sense) does not count as another Burgers vector."""
+    from monge.core.lines import circular_loop
+    from monge.solvers.dislocations import measure as ms
+
+    R, n = 10.0, 180
+    x, b, xi = circular_loop([0, 0, 0], [0, 0, 1], R, [1.0, 0, 0], n)
+    l = 2 * R * math.sin(math.pi / n)
+    nrm = np.cross([0, 0, 1.0], xi)
+    phase = math.radians(12) * np.cos(np.pi * np.arange(n))  # period two
+    xz = np.cos(phase)[:, None] * xi + np.sin(phase)[:, None] * nrm
+    pinned = np.zeros(n, bool)
+    reach = 2.5 * l
+    # a short line of another Burgers vector just outside the circle at angle 0
+    xo = np.array([[R + 0.5 * l, 0.0, 0.0], [R + 0.5 * l, 0.8 * l, 0.0]])
+    xio = np.array([[0.0, l, 0], [0.0, l, 0]])
+    for bo, left in ((np.array([[0, 1.0, 0]] * 2), True), (-b[:2], False)):
+        X, B, XI = np.vstack([x, xo]), np.vstack([b, bo]), np.vstack([xz, xio])
+        P = np.concatenate([pinned, [True, True]])
+        out = ms.smooth_line_elements(X, B, XI, P, reach, 1.0)
+        near = np.linalg.norm(x - xo[0], axis=1) < reach + 2 * l
+        moved = np.linalg.norm(out[:n] - xz, axis=1) > 0
+        if left:
+            assert not moved[np.linalg.norm(x - xo[0], axis=1) < reach].any()
+        assert moved[~near].all()  # the zigzag goes everywhere else
+        if not left:
+            assert moved.all()
+    # glide planes that change between monopoles 90 and 91 and between 179 and 0: every
+    # exchange stays among monopoles of one plane, so each plane keeps its own content
+    normals = np.tile([0, 0, 1.0], (n, 1))
+    normals[91:] = [0, 1.0, 0]
+    one = slice(0, 91)
+    for nr, kept in ((normals, True), (None, False)):
+        out = ms.smooth_line_elements(x, b, xz, pinned, reach, 1.0, nr)
+        change = np.abs(out[one].sum(axis=0) - xz[one].sum(axis=0)).max()
+        assert (change <= content_roundoff(b, xz)) == kept, change
+        assert np.linalg.norm(out[40] - xz[40]) > 0.1 * l  # smoothed inside each plane
+
+
 def test_the_monopoles_own_drag_has_the_exact_gradient():
     """``kinetics.DRAG = "consistent"`` (docs/dislocations.md "Pinned lines"): the drag
     eps |z|^2 / 2 + sum_a B |xi_a| |(N u)_a|^2 / (2 dt) in the scaled glide coordinates, its

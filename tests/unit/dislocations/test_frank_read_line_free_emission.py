@@ -18,15 +18,32 @@ from monge.case import load_case
 from monge.solvers.dislocations import measure as ms
 from monge.verification import dislocations as vd
 
+EXAMPLE = "examples/frank_read_emission_line_free.toml"
+# the keys left to their defaults in the "defaults" run: the scheme, the resolution, the map's
+# support and the remeshing filters (the step limits max_step and max_turn are kept)
+TUNED = ("scheme", "max_spacing", "min_spacing", "target_spacing", "support", "resync",
+         "smooth", "closure_metric")
 
-@pytest.fixture(scope="module")
-def line_free_emission_run():
+
+def _case(keys: str):
+    """The example as shipped, or with the keys of ``TUNED`` left to their defaults (a coarser
+    source, 1 a instead of 0.48 a, with the map's support 2.5 a instead of 6 a)."""
+    if keys == "shipped":
+        return load_case(EXAMPLE)
+    data = load_case(EXAMPLE).data
+    transport = {k: v for k, v in data["transport"].items() if k not in TUNED}
+    return load_case({**data, "transport": transport})
+
+
+@pytest.fixture(scope="module", params=["shipped", "defaults"])
+def line_free_emission_run(request):
     """The example to its time.end.  An emission is the step where the source's sagitta drops
     from beyond 2 L to below L.  Each emitted loop's mean normal velocity, dA/dt over its
     length across 40 time units at 600 and 900 after its pinch-off (R ~ 90-110 a, inside the
     sink's 80 a until it has wholly crossed it), is divided by the glide loop's speed at the
     radius of its area."""
-    case = load_case("examples/frank_read_emission_line_free.toml")
+    case = _case(request.param)
+    assert case.transport.scheme == "line-free"
     spec = case.loops[0]
     L = spec.length
     pins = np.array(spec.center) + np.outer([-0.5, 0.5], np.array(spec.direction) * L)
@@ -50,13 +67,14 @@ def line_free_emission_run():
         model, st, case.time.end, case.time.dt, watch,
         lambda st: vd.cluster_sagitta(st.x, st.b, st.pinned, pins, reach), emitted)
     emissions, ratios = watch.emissions, watch.ratios
-    print(f"line-free emissions at t = {emissions}, drift {d['burgers_content_drift']:.2e}, "
-          f"absorbed {st.totals.absorbed}, annihilations {st.totals.annihilations}; emitted "
+    print(f"{request.param}: line-free emissions at t = {emissions}, drift "
+          f"{d['burgers_content_drift']:.2e}, absorbed {st.totals.absorbed}, annihilations "
+          f"{st.totals.annihilations}; emitted "
           f"loop velocity / glide-loop reference (R, ratio): {ratios}")
     return dict(emissions=emissions, ratios=ratios, broken=broken, absorbed=st.totals.absorbed)
 
 
-@pytest.mark.long  # about 40 min of one core
+@pytest.mark.long  # about 40 min of one core as shipped, 12 min with the defaults
 def test_the_line_free_source_emits_loops_at_a_steady_period(line_free_emission_run):
     """At least three emissions, the time between them steady to 10 %, the sink absorbing
     each loop before the next pinches off, and at every step the content within the gamma_n

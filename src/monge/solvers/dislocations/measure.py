@@ -616,7 +616,19 @@ def resync_positions(x, b, xi, pinned, reach, rate):
     return x
 
 
-def smooth_line_elements(x, b, xi, pinned, reach, rate):
+def _near_another_burgers_vector(x, b, reach):
+    """The monopoles within ``reach`` of one whose Burgers vector is not parallel to theirs
+    (b and -b are one line of opposite sense)."""
+    indptr, c = range_search(x, x, reach)
+    a = np.repeat(np.arange(x.shape[0]), np.diff(indptr))
+    nb_ = np.linalg.norm(b, axis=1)
+    other = np.linalg.norm(np.cross(b[a], b[c]), axis=1) > 1e-9 * nb_[a] * nb_[c]
+    near = np.zeros(x.shape[0], bool)
+    near[a[other]] = True
+    return near
+
+
+def smooth_line_elements(x, b, xi, pinned, reach, rate, normals=None):
     r"""Line elements drawn towards their neighbours' orientation, by exchanges that keep
     the content exact.  The transport cannot turn one monopole against its neighbours: its
     map is smooth over the support (about fifteen spacings at the support that holds a
@@ -635,13 +647,28 @@ def smooth_line_elements(x, b, xi, pinned, reach, rate):
     a quarter, a wave of ten spacings 1 %; a line of constant curvature 1/R is changed by
     O(l (l/R)^2) only.  What one monopole takes its neighbours give, so sum_a b_a (x) xi_a is
     unchanged to round-off; pinned monopoles and the positions are not touched
-    (:func:`resync_positions` then draws the positions to the new line elements)."""
+    (:func:`resync_positions` then draws the positions to the new line elements).  With
+    ``normals`` (the glide planes) a monopole takes only where it and both neighbours share
+    one plane, so each glide plane keeps its content; none takes within ``reach`` of a line
+    of another Burgers vector."""
     m = x.shape[0]
     if m < 3 or rate <= 0.0:
         return xi
     t, ahead, behind, live = _along(x, b, xi, pinned, reach)
-    free = ~np.asarray(pinned, bool)
-    live &= free[np.maximum(ahead, 0)] & free[np.maximum(behind, 0)]
+    # where lines of another Burgers vector are near (a junction, or lines that cross) and
+    # across a change of glide plane (a cross-slipped screw part: there the exchange turns line
+    # elements out of their planes) it is left out.  Everywhere in
+    # examples/bcc_grain_line_free_junction.toml it raised the stencil defect from 1e-6 to
+    # 2e-3 by t = 150 and took five times the minimiser's iterations; with the first rule
+    # only, its steps still took minutes past t = 180; with both, t = 200 in 112 s (96 s
+    # without smoothing; measured on one shared core, docs/dislocations.md "Line-free as the
+    # default")
+    keep = ~np.asarray(pinned, bool) & ~_near_another_burgers_vector(x, b, reach)
+    live &= keep[np.maximum(ahead, 0)] & keep[np.maximum(behind, 0)] & keep
+    if normals is not None:  # and across a change of glide plane (a cross-slipped screw part)
+        n = np.asarray(normals, float)
+        for c in (ahead, behind):
+            live &= np.linalg.norm(np.cross(n, n[np.maximum(c, 0)]), axis=1) < 1e-9
     i = np.flatnonzero(live)
     if i.size == 0:
         return xi

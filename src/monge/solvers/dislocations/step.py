@@ -295,7 +295,7 @@ def _remesh_measure(model: Model, st: State) -> State:
     x0, xi0 = st.x, st.xi
     if tr.smooth > 0.0:
         xi0 = measure.smooth_line_elements(st.x, st.b, st.xi, st.pinned,
-                                           2.5 * tr.max_spacing, tr.smooth)
+                                           2.5 * tr.max_spacing, tr.smooth, st.normals)
     if tr.resync > 0.0:
         x0 = measure.resync_positions(st.x, st.b, xi0, st.pinned, 2.5 * tr.max_spacing,
                                       tr.resync)
