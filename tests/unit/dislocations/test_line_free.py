@@ -284,6 +284,39 @@ def test_line_free_glide_loop_agrees_with_the_line_based_scheme():
     assert d["splits"] > 0 and d["nodes"] == d["monopoles"]  # every monopole is a node
 
 
+@pytest.mark.long  # about 4 min of one core (167 s line-free, 55 s line-based on two)
+def test_the_long_glide_loop_on_the_default_scheme_agrees_with_the_line_based_one(tmp_path):
+    """examples/glide_loop_long.toml (to R = 210 a, 440 steps) with its scheme left to the
+    default (line-free, every transport key at its default) against the example as shipped
+    (line-based): the loop's length and energy within 1 % at every snapshot (issue 18's
+    agreement; measured 2.0e-4 and 2.8e-4), and the line-free content and closedness at
+    round-off throughout (docs/dislocations.md "Line-free as the default")."""
+    from monge.driver import run
+
+    data = load_case("examples/glide_loop_long.toml").data
+    runs = {}
+    for scheme, transport in (("line-based", data["transport"]), ("line-free", {})):
+        s = run(load_case({**data, "transport": transport,
+                           "output": {"every": 40, "vtk": False, "plot": False}}),
+                out=tmp_path / scheme)
+        assert s["status"] == "completed"
+        runs[scheme] = s["history"]  # every 40 steps, the last at time.end
+    ref, lf = runs["line-based"], runs["line-free"]
+    assert len(ref) == len(lf) == 12 and ref[-1]["line_length"] > 2 * math.pi * 200
+
+    def gamma(n):  # gamma_n = n u / (1 - n u), the bound of a sum of n terms (Higham §4.2)
+        u = float(np.finfo(float).eps) / 2
+        return n * u / (1 - n * u)
+
+    for a, b in zip(lf, ref, strict=True):
+        assert a["line_length"] == pytest.approx(b["line_length"], rel=1e-2)
+        assert a["energy"] == pytest.approx(b["energy"], rel=1e-2)
+        bmax = max(np.linalg.norm(v) for v in a["burgers_vectors"])
+        bound = (1 + a["step"]) * gamma(a["monopoles"]) * bmax * a["line_length"]
+        assert a["burgers_content_drift"] <= bound
+        assert a["closedness_residual_relative"] <= gamma(a["monopoles"])
+
+
 # ---------------------------------------------------------------------------------------------
 # cases
 # ---------------------------------------------------------------------------------------------

@@ -619,9 +619,12 @@ def resync_positions(x, b, xi, pinned, reach, rate):
 def _near_another_burgers_vector(x, b, reach):
     """The monopoles within ``reach`` of one whose Burgers vector is not parallel to theirs
     (b and -b are one line of opposite sense)."""
+    nb_ = np.linalg.norm(b, axis=1)
+    if x.shape[0] == 0 or np.all(np.linalg.norm(np.cross(b, b[0]), axis=1)
+                                 <= 1e-9 * nb_ * nb_[0]):
+        return np.zeros(x.shape[0], bool)  # one Burgers vector: no range search
     indptr, c = range_search(x, x, reach)
     a = np.repeat(np.arange(x.shape[0]), np.diff(indptr))
-    nb_ = np.linalg.norm(b, axis=1)
     other = np.linalg.norm(np.cross(b[a], b[c]), axis=1) > 1e-9 * nb_[a] * nb_[c]
     near = np.zeros(x.shape[0], bool)
     near[a[other]] = True
