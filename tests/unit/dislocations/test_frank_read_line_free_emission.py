@@ -1,7 +1,9 @@
 """Repeated emission on the line-free scheme (issue 18, "Frank-Read": at least three loops at
 1.4 tau_HL, a steady period, loops that expand as glide loops, the invariants at round-off).
 
-examples/frank_read_emission_line_free.toml as shipped, stepped in Python with no line order:
+examples/frank_read_emission_line_free.toml as shipped, and with its resolution and filter
+keys left to the scheme's defaults (measured: pinch-offs at t = 2 120, 4 692 and 7 264, the
+loops at 1.0030-1.0034 of the glide loop's speed), stepped in Python with no line order:
 the source's sagitta and the emitted loops are read off the measure's clusters
 (:func:`monge.verification.dislocations.cluster_sagitta`), the loops' speed is checked against
 the circular glide loop's (:func:`monge.verification.dislocations.glide_loop_speed`), and the
@@ -74,7 +76,7 @@ def line_free_emission_run(request):
     return dict(emissions=emissions, ratios=ratios, broken=broken, absorbed=st.totals.absorbed)
 
 
-@pytest.mark.long  # about 40 min of one core as shipped, 12 min with the defaults
+@pytest.mark.long  # about 40 min of one core as shipped, 12-20 min with the defaults
 def test_the_line_free_source_emits_loops_at_a_steady_period(line_free_emission_run):
     """At least three emissions, the time between them steady to 10 %, the sink absorbing
     each loop before the next pinches off, and at every step the content within the gamma_n
