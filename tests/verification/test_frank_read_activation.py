@@ -76,6 +76,8 @@ def _run(scheme: str, factor: float, keys: str = "activation",
 
 
 def _within_2_percent(keys: str) -> None:
+    from monge.verification.dislocations import gamma_n
+
     verdicts = {}
     for scheme, factor, _ in RUNS:
         # (the line-based runs take no line-free keys: one cached run serves both tests)
@@ -83,8 +85,7 @@ def _within_2_percent(keys: str) -> None:
         verdicts[scheme, factor] = verdict
         # the invariants through the whole run: Burgers content (gamma_n |b| L per step, as in
         # test_frank_read_emission; |b| = 1) and weak closedness
-        n, u = d["monopoles"], np.finfo(float).eps / 2
-        bound = (1 + d["steps"]) * n * u / (1 - n * u) * d["line_length"]
+        bound = (1 + d["steps"]) * gamma_n(d["monopoles"]) * d["line_length"]
         assert d["burgers_content_drift"] <= bound, (scheme, factor)
         assert d["closedness_residual"] < 1e-13, (scheme, factor)
         assert d["removed"] == 0, (scheme, factor)

@@ -443,6 +443,7 @@ def _parse_transport(t: Table, mat: DislocationMaterial) -> TransportSpec:
     scheme = t.choice("scheme", SCHEMES, "line-free")
     node_spacing = t.number("node_spacing", 2.0 * mat.core_radius, ge=0)
     support = 1.25 * node_spacing
+    filters = 1.0 if scheme == "line-free" else 0.0  # resync and smooth: line-free only
     if support == 0 and not t.has("support"):  # node_spacing = 0: every monopole a node
         if scheme == "line-free":
             raise CaseError(t.k("support"), "missing: its default, 1.25 node_spacing, is 0 "
@@ -470,8 +471,8 @@ def _parse_transport(t: Table, mat: DislocationMaterial) -> TransportSpec:
         junctions=t.boolean("junctions", True),
         reconnect=t.boolean("reconnect", scheme == "line-free"),
         support=t.number("support", support, gt=0),
-        resync=t.number("resync", 1.0 if scheme == "line-free" else 0.0, ge=0, le=1),
-        smooth=t.number("smooth", 1.0 if scheme == "line-free" else 0.0, ge=0, le=1),
+        resync=t.number("resync", filters, ge=0, le=1),
+        smooth=t.number("smooth", filters, ge=0, le=1),
         closure_metric=t.number("closure_metric", 1.0, gt=0, le=2),
     )
     for key in ("resync", "smooth"):

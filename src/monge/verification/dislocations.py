@@ -64,6 +64,18 @@ metrics = no_reference
 errors = no_errors
 
 
+def gamma_n(n: int) -> float:
+    """gamma_n = n u / (1 - n u), u the unit round-off: the worst-case relative error of a sum
+    of n terms in floating point, whatever their order (Higham, Accuracy and Stability of
+    Numerical Algorithms, 2nd ed., §4.2).
+
+    >>> 1.1e-13 < gamma_n(1000) < 1.2e-13  # about 1000 u, u = 2^-53
+    True
+    """
+    u = float(np.finfo(float).eps) / 2
+    return n * u / (1 - n * u)
+
+
 def content_roundoff(b: np.ndarray, xi: np.ndarray) -> float:
     """The worst-case round-off of the Burgers content sum_a b_a (x) xi_a of n monopoles,
     gamma_n sum_a |b_a| |xi_a|, gamma_n = n u / (1 - n u) (Higham, Accuracy and Stability of
@@ -73,9 +85,8 @@ def content_roundoff(b: np.ndarray, xi: np.ndarray) -> float:
     >>> content_roundoff(np.ones((3, 3)), np.ones((3, 3))) < 1e-14
     True
     """
-    n, u = len(xi), float(np.finfo(float).eps) / 2
-    return n * u / (1 - n * u) * float(np.sum(np.linalg.norm(b, axis=1)
-                                              * np.linalg.norm(xi, axis=1)))
+    return gamma_n(len(xi)) * float(np.sum(np.linalg.norm(b, axis=1)
+                                           * np.linalg.norm(xi, axis=1)))
 
 
 

@@ -626,11 +626,9 @@ def test_examples_run(name, tmp_path):
     assert s["status"] == "completed"
     # the worst-case round-off of the content sums (initial, final and one per step's
     # push-forward), gamma_n |b| L from the snapshots; was 1e-12, 18x above one run's 5.7e-14
-    u = np.finfo(float).eps / 2
-
     def roundoff(d):
-        n, b = d["monopoles"], max(np.linalg.norm(v) for v in d["burgers_vectors"])
-        return n * u / (1 - n * u) * b * d["line_length"]
+        b = max(np.linalg.norm(v) for v in d["burgers_vectors"])
+        return vd.gamma_n(d["monopoles"]) * b * d["line_length"]
 
     hist = [*s["history"], s["final"]]
     assert s["final"]["burgers_content_drift"] <= (roundoff(hist[0]) + (1 + s["steps"])

@@ -188,8 +188,8 @@ def test_the_emission_example_emits_its_first_loop_into_the_sink(tmp_path):
     assert f["absorbed_work"] > 0.0553 * math.pi * 80.0**2
     assert f["removed_content"] == 0.0
     # gamma_n |b| L per step (content_roundoff from the summary's counts; |b| = 1 here)
-    n, u = f["monopoles"], np.finfo(float).eps / 2
-    assert f["burgers_content_drift"] <= (1 + s["steps"]) * n * u / (1 - n * u) * f["line_length"]
+    bound = (1 + s["steps"]) * vd.gamma_n(f["monopoles"]) * f["line_length"]
+    assert f["burgers_content_drift"] <= bound
     assert f["closedness_residual"] < 1e-12
 
 

@@ -26,14 +26,10 @@ from monge.solvers.dislocations import measure as ms
 from monge.solvers.dislocations.energies import configuration_energy
 from monge.solvers.dislocations.step import increment, remesh_lines
 from monge.verification.dislocations import content_roundoff
+from monge.verification.dislocations import gamma_n as gamma
 
-U = np.finfo(float).eps / 2
 S2, S3 = math.sqrt(2.0), math.sqrt(3.0)
 B1 = np.array([1.0, 1, 1]) / S3  # 1/2[111] with a0 = 2/sqrt(3) (|b| = 1)
-
-
-def gamma(n: int) -> float:
-    return n * U / (1 - n * U)
 
 
 def closedness_roundoff(st) -> float:

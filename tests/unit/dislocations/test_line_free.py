@@ -303,11 +303,7 @@ def test_the_long_glide_loop_on_the_default_scheme_agrees_with_the_line_based_on
         runs[scheme] = s["history"]  # every 40 steps, the last at time.end
     ref, lf = runs["line-based"], runs["line-free"]
     assert len(ref) == len(lf) == 12 and ref[-1]["line_length"] > 2 * math.pi * 200
-
-    def gamma(n):  # gamma_n = n u / (1 - n u), the bound of a sum of n terms (Higham §4.2)
-        u = float(np.finfo(float).eps) / 2
-        return n * u / (1 - n * u)
-
+    gamma = vd.gamma_n
     for a, b in zip(lf, ref, strict=True):
         assert a["line_length"] == pytest.approx(b["line_length"], rel=1e-2)
         assert a["energy"] == pytest.approx(b["energy"], rel=1e-2)

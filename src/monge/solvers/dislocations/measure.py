@@ -177,14 +177,20 @@ def _concat(*parts: dict) -> dict:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def _line_pairs(x, b, xi, reach):
+def _pairs_within(x, reach):
+    """Every ordered pair (a, c) of monopoles within ``reach`` of each other (a == c included)."""
+    indptr, c = range_search(x, x, reach)
+    return np.repeat(np.arange(x.shape[0]), np.diff(indptr)), c
+
+
+def _line_pairs(x, b, xi, reach, pairs=None):
     """Unit tangents and the ordered pairs (a, c) of monopoles of one Burgers vector and about
     the same sense (t_a . t_c > 0.5) within ``reach`` and 60 degrees of a's tangent, with their
-    arc offsets s = t_a . (x_c - x_a): the neighbours along the line, found without any order."""
+    arc offsets s = t_a . (x_c - x_a): the neighbours along the line, found without any order
+    (``pairs``: :func:`_pairs_within` at ``reach``, where the caller has it already)."""
     cls, _ = multiplicity_classes(b)
     t, _ = _units(xi)
-    indptr, c = range_search(x, x, reach)
-    a = np.repeat(np.arange(x.shape[0]), np.diff(indptr))
+    a, c = _pairs_within(x, reach) if pairs is None else pairs
     d = x[c] - x[a]
     s = np.einsum("ki,ki->k", d, t[a])
     ok = ((a != c) & (cls[a] == cls[c]) & (np.einsum("ki,ki->k", t[a], t[c]) > 0.5)
@@ -532,13 +538,13 @@ def _absorb_tiny(x, b, xi, arrays, tiny):
     return x[alive], b[alive], xi[alive], _take(arrays, alive)
 
 
-def _along(x, b, xi, pinned, reach):
+def _along(x, b, xi, pinned, reach, pairs=None):
     """Unit tangents and, per monopole, its nearest neighbour ahead and behind along its
     tangent (:func:`_line_pairs`: one Burgers vector, about its sense, within ``reach`` and
     60 degrees of the tangent; -1 where there is none), found without any line order; and
     the free monopoles that have both."""
     m = x.shape[0]
-    t, a, c, sdist = _line_pairs(x, b, xi, reach)
+    t, a, c, sdist = _line_pairs(x, b, xi, reach, pairs)
     ahead = np.full(m, -1, np.int64)
     behind = np.full(m, -1, np.int64)
     best_a = np.full(m, np.inf)
@@ -616,19 +622,10 @@ def resync_positions(x, b, xi, pinned, reach, rate):
     return x
 
 
-def _near_another_burgers_vector(x, b, reach):
-    """The monopoles within ``reach`` of one whose Burgers vector is not parallel to theirs
-    (b and -b are one line of opposite sense)."""
-    nb_ = np.linalg.norm(b, axis=1)
-    if x.shape[0] == 0 or np.all(np.linalg.norm(np.cross(b, b[0]), axis=1)
-                                 <= 1e-9 * nb_ * nb_[0]):
-        return np.zeros(x.shape[0], bool)  # one Burgers vector: no range search
-    indptr, c = range_search(x, x, reach)
-    a = np.repeat(np.arange(x.shape[0]), np.diff(indptr))
-    other = np.linalg.norm(np.cross(b[a], b[c]), axis=1) > 1e-9 * nb_[a] * nb_[c]
-    near = np.zeros(x.shape[0], bool)
-    near[a[other]] = True
-    return near
+def _parallel(u, v):
+    """Rows of ``u`` and ``v`` along one line (either sense), to 1e-9 of their lengths."""
+    return (np.linalg.norm(np.cross(u, v), axis=1)
+            <= 1e-9 * np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
 
 
 def smooth_line_elements(x, b, xi, pinned, reach, rate, normals=None):
@@ -657,7 +654,6 @@ def smooth_line_elements(x, b, xi, pinned, reach, rate, normals=None):
     m = x.shape[0]
     if m < 3 or rate <= 0.0:
         return xi
-    t, ahead, behind, live = _along(x, b, xi, pinned, reach)
     # where lines of another Burgers vector are near (a junction, or lines that cross) and
     # across a change of glide plane (a cross-slipped screw part: there the exchange turns line
     # elements out of their planes) it is left out.  Everywhere in
@@ -666,12 +662,18 @@ def smooth_line_elements(x, b, xi, pinned, reach, rate, normals=None):
     # only, its steps still took minutes past t = 180; with both, t = 200 in 112 s (96 s
     # without smoothing; measured on one shared core, docs/dislocations.md "Line-free as the
     # default")
-    keep = ~np.asarray(pinned, bool) & ~_near_another_burgers_vector(x, b, reach)
+    keep = ~np.asarray(pinned, bool)
+    pairs = None
+    if not _parallel(b, b[:1]).all():  # lines of more than one Burgers vector
+        pairs = _pairs_within(x, reach)  # one range search for them and for _along
+        a, c = pairs
+        keep[a[~_parallel(b[a], b[c])]] = False
+    t, ahead, behind, live = _along(x, b, xi, pinned, reach, pairs)
     live &= keep[np.maximum(ahead, 0)] & keep[np.maximum(behind, 0)] & keep
-    if normals is not None:  # and across a change of glide plane (a cross-slipped screw part)
+    if normals is not None:
         n = np.asarray(normals, float)
         for c in (ahead, behind):
-            live &= np.linalg.norm(np.cross(n, n[np.maximum(c, 0)]), axis=1) < 1e-9
+            live &= _parallel(n, n[np.maximum(c, 0)])
     i = np.flatnonzero(live)
     if i.size == 0:
         return xi
