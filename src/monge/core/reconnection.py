@@ -232,13 +232,15 @@ _NO_ROWS = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0
 
 def reconnect(conn: Connectivity, nodes: np.ndarray, node_h: np.ndarray, points: np.ndarray,
               elements: np.ndarray | None, h0: float, gamma: float, tol: float,
-              lam0: np.ndarray | None, previous: ShapeFunctions | None = None
-              ) -> ShapeFunctions:
+              lam0: np.ndarray | None, previous: ShapeFunctions | None = None,
+              compact: bool = False) -> ShapeFunctions:
     """Range search (a Verlet list, rebuilt past its skin) and LME shape functions.
 
     ``previous``: the shape functions that mapped the points here; the new supports then reach
     every node that carried weight, which keeps each point inside the hull of its support
-    however much the flow distorts the cloud."""
+    however much the flow distorts the cloud.  ``compact``: drop the Verlet candidates outside
+    the support (:func:`~monge.core.shape.compacted`), for a solver that sweeps the rows many
+    times before the next reconnection."""
     radius = support_radius(node_h, gamma, tol)
     factor = float(support_radius(1.0, gamma, tol))
     # The point spacing is recomputed when the Verlet list is rebuilt, and frozen in between.
@@ -247,7 +249,7 @@ def reconnect(conn: Connectivity, nodes: np.ndarray, node_h: np.ndarray, points:
                                                 previous, conn.last))
     ph = conn.point_radius / factor
     return shape_functions(points, nodes, gamma=gamma, h=node_h, tol=tol, lam0=lam0,
-                           candidates=cand, point_h=ph, compact=False)
+                           candidates=cand, point_h=ph, compact=compact)
 
 
 def concatenate(parts: list[ShapeFunctions]) -> ShapeFunctions:

@@ -166,6 +166,53 @@ def test_candidates_beyond_the_support_give_the_same_functions():
                                    atol=1e-13 * np.abs(tight.gradients[a]).max())
 
 
+def test_compacted_rows_drop_the_candidates_outside_the_support_and_change_no_sum():
+    # The Verlet rows (compact=False) hold exact zeros beyond the support; compacted() drops
+    # them, and the sums in row order (interpolation, the 2D gradient, scatter, the stress
+    # assembly) keep their bits: the terms left out were 0 and the others keep their order.
+    # The 3D gradient of three components is a fastmath kernel whose lanes split each row:
+    # there only round-off, n_row eps sum_j |f_a (grad N_j)| per sum, may move.
+    from monge.core import transport
+    from monge.core.shape import compacted
+
+    rng = np.random.default_rng(5)
+    nodes = _lattice(3, 9)
+    h = 1 / 8
+    x = 0.25 + 0.5 * rng.random((60, 3))
+    cand = range_search(x, nodes, support_radius(h, 1.8, 1e-6) + h)
+    wide = shape_functions(x, nodes, h=h, candidates=cand, compact=False)
+    tight = compacted(wide)
+    zeros = wide.values == 0.0
+    assert zeros.any() and np.all(wide.gradients[zeros] == 0.0)
+    assert tight.nnz == wide.nnz - zeros.sum()
+    assert np.all(tight.values > 0.0)
+    np.testing.assert_array_equal(np.diff(tight.indptr),
+                                  np.add.reduceat(~zeros, wide.indptr[:-1]))
+    np.testing.assert_array_equal(tight.indices, wide.indices[~zeros])
+    np.testing.assert_array_equal(tight.gradients, wide.gradients[~zeros])
+    assert tight.lam is wide.lam and tight.n_nodes == wide.n_nodes
+    f = rng.standard_normal((len(nodes), 3))
+    w = rng.random(len(x))
+    stress = rng.standard_normal((len(x), 3, 3))
+    for op in (lambda sf: transport.interpolate(sf, f),
+               lambda sf: transport.gradient(sf, f[:, :2]),
+               lambda sf: transport.interpolate(sf, rng.standard_normal((len(nodes), 7))),
+               lambda sf: transport.scatter(sf, w), lambda sf: transport.scatter_stress(sf, stress)):
+        state = rng.bit_generator.state
+        a = op(wide)
+        rng.bit_generator.state = state
+        np.testing.assert_array_equal(op(tight), a)
+    bound = np.zeros((len(x), 3, 3))
+    for q in range(len(x)):
+        r = slice(tight.indptr[q], tight.indptr[q + 1])
+        terms = np.abs(f[tight.indices[r]])[:, :, None] * np.abs(tight.gradients[r])[:, None]
+        bound[q] = (r.stop - r.start) * EPS * terms.sum(axis=0)
+    diff = np.abs(transport.gradient(tight, f) - transport.gradient(wide, f))
+    assert np.all(diff <= bound)
+    # rows with nothing to drop: the same object back
+    assert compacted(tight) is tight
+
+
 def test_weights_beyond_the_range_of_exp_are_shifted():
     # γ = 2400 and tol = 1e-320: the two nodes around a midpoint carry prior exponents −600, so
     # Z = 2e^-600 ≈ 5e-261 lies below the unshifted range (1e-250): the kernel must find the
