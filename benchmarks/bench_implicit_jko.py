@@ -59,6 +59,7 @@ def main():
     jko_displacement(model, state, dt, reference=True)  # compile / load both paths
     start = state
     best = {False: [], True: []}
+    whole = []
     udiff = []
     for _ in range(args.steps):
         times = {False: [], True: []}
@@ -72,19 +73,25 @@ def main():
         udiff.append(float(np.abs(u_new - u_ref).max() / np.abs(u_ref).max()))
         for ref in (False, True):
             best[ref].append(min(times[ref]))
-        print(f"step {state.step + 1}: solve {best[False][-1]:.3f} s (kernels) vs "
-              f"{best[True][-1]:.3f} s (scipy.sparse), {best[True][-1] / best[False][-1]:.1f}×; "
-              f"max |Δu|/max |u| = {udiff[-1]:.2e}")
+        # the rest of the step as the driver runs it, shared by both paths: the push-forward
+        # and the reconnection (range search, LME shape functions at the new positions)
+        adv = []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            advance(model, state, dt, state.nodes + u_new, jko_velocity=None)
+            adv.append(time.perf_counter() - t0)
+        t_adv = min(adv)
+        whole.append((best[False][-1] + t_adv, best[True][-1] + t_adv))
+        print(f"step {state.step + 1}: {state.sf.nnz} entries; solve {best[False][-1]:.3f} s "
+              f"(kernels) vs {best[True][-1]:.3f} s (scipy.sparse), "
+              f"{best[True][-1] / best[False][-1]:.1f}×; push-forward and reconnection "
+              f"{t_adv:.3f} s; whole step {whole[-1][0]:.3f} vs {whole[-1][1]:.3f} s, "
+              f"{whole[-1][1] / whole[-1][0]:.1f}×; max |Δu|/max |u| = {udiff[-1]:.2e}")
         state = mt.step(model, state, dt)
-    # the step as the driver runs it: solve + push-forward + reconnection (shared by both)
-    t0 = time.perf_counter()
-    advance(model, start, dt, start.nodes + u_new, jko_velocity=None)
-    t_adv = time.perf_counter() - t0
-    new, ref = min(best[False]), min(best[True])
-    print(f"solve per step: {new:.3f} s (kernels) vs {ref:.3f} s (scipy.sparse): "
-          f"{ref / new:.1f}× faster; the push-forward and reconnection add {t_adv:.3f} s to "
-          f"both (whole step {new + t_adv:.3f} vs {ref + t_adv:.3f} s, "
-          f"{(ref + t_adv) / (new + t_adv):.1f}×)")
+    solve = [r / n for n, r in zip(best[False], best[True], strict=True)]
+    ratios = [r / n for n, r in whole]
+    print(f"solve: {min(solve):.1f}–{max(solve):.1f}× faster over the {args.steps} states; whole "
+          f"step: {min(ratios):.1f}–{max(ratios):.1f}× (target 10×)")
     # the answer after a few steps, each path run on its own from the same state
     runs = {}
     for r in (False, True):

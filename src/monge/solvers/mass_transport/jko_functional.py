@@ -18,10 +18,12 @@ kept as the reference the kernels are tested against and for
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import partial
+from functools import cached_property, partial
 
 import numpy as np
 
+from monge.core.shape import compacted
+from monge.core.transport import scatter
 from monge.expr import Expression
 from monge.solvers.mass_transport import jko_kernels
 from monge.solvers.mass_transport.explicit import weights
@@ -38,11 +40,13 @@ class JKOFunctional:
     iteration evaluates the functional many times per step."""
 
     def __init__(self, model: Model, state: State, dt: float):
-        sf = state.sf
+        # The Verlet rows' candidates outside the support are exact zeros in every sum: the
+        # Newton and PCG iterations sweep the rows some 25 times a step, so they are dropped
+        # once (20-28 % of the entries of the 3D Fokker-Planck benchmark).
+        sf = compacted(state.sf)
         n, d = state.nodes.shape
         self.n, self.d, self.P, self.dt = n, d, sf.n_points, dt
         self.sf = sf
-        self.rows = np.repeat(np.arange(self.P), np.diff(sf.indptr))  # the point of each entry
         self.w = weights(model, state.mass)
         self.kappa = model.kappa
         self.V = model.case.physics.potential
@@ -63,9 +67,14 @@ class JKOFunctional:
         self.load = (self.kappa * rho_a[:, None] * state.wall_normals).T.ravel()
         self._last = None  # (z, fields(z)) of the last evaluation
 
+    @cached_property
+    def rows(self) -> np.ndarray:
+        """The point of each CSR entry (the sparse reference's component sums)."""
+        return np.repeat(np.arange(self.P), np.diff(self.sf.indptr))
+
     def _nodal_sum(self, x: np.ndarray) -> np.ndarray:
-        """Σ_p N_a(x_p) x_p, per node."""
-        return np.bincount(self.sf.indices, self.sf.values * x[self.rows], minlength=self.n)
+        """Σ_p N_a(x_p) x_p, per node (the core's chunked scatter: a third of bincount's time)."""
+        return scatter(self.sf, x)
 
     def fields(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Displacement φ(x_p) − x_p, ∇φ(x_p) and det ∇φ(x_p) of the map for the unknowns z.
