@@ -78,9 +78,13 @@ def connect(layout: Layout, nodes: np.ndarray, node_h: np.ndarray, points: np.nd
                                       np.zeros((ps.stop - ps.start, layout.dim)),
                                       ns.stop - ns.start)
             else:
+                # compact: a step sweeps these rows some eight times (the transfers, the
+                # gradients, the stress assembly, the time step's bound), and 28 % of the
+                # Verlet candidates of a 3D cloud lie outside the support (docs/performance.md)
                 part = reconnect(layout.conns[b], nodes[ns], node_h[ns],
                                  points[ps] if live is None else points[ps][live], elems,
-                                 layout.h0, layout.gamma, layout.tol, lam_b, prev)
+                                 layout.h0, layout.gamma, layout.tol, lam_b, prev,
+                                 compact=True)
                 if live is not None:
                     part = expand_rows(part, live, ps.stop - ps.start)
             parts.append(part)
