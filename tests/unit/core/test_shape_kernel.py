@@ -197,7 +197,8 @@ def test_compacted_rows_drop_the_candidates_outside_the_support_and_change_no_su
     for op in (lambda sf: transport.interpolate(sf, f),
                lambda sf: transport.gradient(sf, f[:, :2]),
                lambda sf: transport.interpolate(sf, rng.standard_normal((len(nodes), 7))),
-               lambda sf: transport.scatter(sf, w), lambda sf: transport.scatter_stress(sf, stress)):
+               lambda sf: transport.scatter(sf, w),
+               lambda sf: transport.scatter_stress(sf, stress)):
         state = rng.bit_generator.state
         a = op(wide)
         rng.bit_generator.state = state
