@@ -139,21 +139,35 @@ def test_serial_lme_kernel_is_the_threaded_one(dim):
     lam0 = rng.normal(scale=2.0 / h, size=(150, dim))
     maxrow = int(np.max(np.diff(indptr)))
     X3, x3 = pad_vectors(nodes), pad_vectors(x)
-    outs = []
-    for kind, nch in (("serial", 0), ("threaded", 1), ("threaded", 7), ("threaded", 16)):
-        lam = lam0.copy()
-        values = np.zeros(indices.shape[0])  # what a failed point leaves: the same zeros
-        grads = np.zeros((indices.shape[0], dim))
-        status = np.zeros(150, dtype=np.int64)
-        args = (x3, X3, beta, pbeta, indptr, indices, np.log(1e-6), lam, 100, 1e-10, values,
-                grads, status)
-        if kind == "serial":
-            shape._lme_serial(*args, maxrow)
-        else:
-            shape._lme_kernel(*args, nch, maxrow)
-        outs.append((values, grads, lam, status))
-    ref = outs[0]
-    assert (ref[3] == 0).sum() > 100 and (ref[3] != 0).any()
-    for o in outs[1:]:
-        for a, b in zip(ref, o, strict=True):
-            assert np.array_equal(a, b)
+
+    def run_all():
+        outs = []
+        for kind, nch in (("serial", 0), ("threaded", 1), ("threaded", 7), ("threaded", 16)):
+            lam = lam0.copy()
+            values = np.zeros(indices.shape[0])  # what a failed point leaves: the same zeros
+            grads = np.zeros((indices.shape[0], dim))
+            status = np.zeros(150, dtype=np.int64)
+            args = (x3, X3, beta, pbeta, indptr, indices, np.log(1e-6), lam, 100, 1e-10,
+                    values, grads, status)
+            if kind == "serial":
+                shape._lme_serial(*args, maxrow)
+            else:
+                shape._lme_kernel(*args, nch, maxrow)
+            outs.append((values, grads, lam, status))
+        return outs
+
+    def same(outs):
+        return all(np.array_equal(a, b) for o in outs[1:] for a, b in zip(outs[0], o,
+                                                                       strict=True))
+
+    outs = run_all()
+    assert (outs[0][3] == 0).sum() > 100 and (outs[0][3] != 0).any()
+    if not same(outs):
+        # numba's build loaded from its cache and the build it compiles in the process round
+        # some of _lme_points' contracted multiply-adds differently (docs/performance.md,
+        # session 25: 2.7 % of this case's entries, by <= 3e-18 of the largest), so the twins
+        # are compared as builds of one kind: both compiled here.
+        shape._lme_serial.recompile()
+        shape._lme_kernel.recompile()
+        outs = run_all()
+        assert same(outs)
