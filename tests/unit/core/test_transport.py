@@ -3,6 +3,7 @@ import pytest
 
 from monge.core.shape import shape_functions
 from monge.core.transport import (
+    compose,
     deformation_gradient,
     determinant,
     interpolate,
@@ -70,6 +71,22 @@ def test_scatter_is_the_transpose_of_interpolate(cloud):
         for j in range(sf.indptr[p], sf.indptr[p + 1]):
             M[p, sf.indices[j]] = sf.gradients[j]
     np.testing.assert_allclose(g, np.einsum("p,pak->ak", w, M), atol=1e-12)
+
+
+def test_compose_is_the_stacked_product_to_round_off():
+    # Each entry is a sum of d products, so it may differ from numpy's (BLAS) only by d
+    # roundings of the terms' magnitudes.
+    rng = np.random.default_rng(5)
+    for d in (1, 2, 3):
+        A, B = rng.standard_normal((30, d, d)), rng.standard_normal((30, d, d))
+        bound = d * np.finfo(float).eps * np.matmul(np.abs(A), np.abs(B))
+        assert np.all(np.abs(compose(A, B) - np.matmul(A, B)) <= bound)
+    # the push-forward of a deformation gradient by an affine step is the step's product
+    R = rotation(0.3)
+    F = np.broadcast_to(np.diag([1.2, 0.9, 1.1]), (4, 3, 3))
+    np.testing.assert_allclose(compose(np.broadcast_to(R, (4, 3, 3)), F),
+                               np.broadcast_to(R @ F[0], (4, 3, 3)), rtol=0,
+                               atol=4 * np.finfo(float).eps)
 
 
 def test_determinant_matches_numpy():

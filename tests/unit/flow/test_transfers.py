@@ -357,3 +357,60 @@ def test_the_weight_on_the_simplices_keeps_momentum_exact():
         p = momentum(s)
         t_half = s.t - 0.5 * s.dt_old
         assert abs(p[0]) < 1e-13 * scale and abs(p[1] + M * G * t_half) < 1e-13 * scale
+
+
+def test_apic_momentum_and_transfer_heat_are_their_formulas_to_round_off():
+    """The fused per-point passes of transfer.momentum and transfer.transfer_heat against the
+    formulas written out in numpy (docs/flow.md "Transfer heat"), on a state of a 2D gas
+    with APIC, to the round-off of each term's magnitude; and Σ_a l_a = Σ_p m_p v_p."""
+    from monge.core.transport import interpolate, scatter
+    from monge.solvers.flow import transfer
+
+    case = load_case({
+        "problem": "flow", "dim": 2, "name": "apic",
+        "domain": {"shape": "box", "lower": [0.0, 0.0], "upper": [1.0, 1.0]},
+        "discretization": {"h": 0.1, "transfer": "apic"},
+        "material": {"model": "ideal-gas", "adiabatic_index": 1.4},
+        "initial": {"density": "1", "pressure": "1",
+                    "velocity": ["0.1*sin(pi*x)*cos(pi*y)", "-0.1*cos(pi*x)*sin(pi*y)"]},
+        "time": {"end": 1.0}, "output": {"vtk": False, "plot": False}})
+    model, state = flow.init(case)
+    for _ in range(3):
+        state = flow.step(model, state, flow.stable_dt(model, state))
+    sf, m, v, C = state.sf, state.mass, state.velocity, state.velocity_gradient
+    assert C is not None
+    eps = np.finfo(float).eps
+    # momentum: l_a = Σ_p N_ap m_p (v_p + C_p (x_a − x̄_p))
+    xbar = interpolate(sf, state.nodes)
+    mC = m[:, None, None] * C
+    rhs = m[:, None] * v - np.einsum("pij,pj->pi", mC, xbar)
+    both = scatter(sf, np.concatenate([rhs, mC.reshape(-1, 4)], axis=1))
+    ref = both[:, :2] + np.einsum("aij,aj->ai", both[:, 2:].reshape(-1, 2, 2), state.nodes)
+    scale = scatter(sf, m[:, None] * (np.abs(v) + np.einsum(
+        "pij,pj->pi", np.abs(C), np.abs(xbar) + 1.0)))
+    l_a = transfer.momentum(sf, state)
+    assert np.all(np.abs(l_a - ref) <= 64 * eps * scale)
+    np.testing.assert_allclose(l_a.sum(axis=0), m @ v, rtol=0,
+                               atol=64 * eps * float(np.sum(m[:, None] * np.abs(v))))
+    # transfer heat against its formula (a made-up pair of nodal velocities)
+    rng = np.random.default_rng(1)
+    v_old = rng.standard_normal(state.nodes.shape)
+    v_new = v_old + 0.01 * rng.standard_normal(state.nodes.shape)
+    vel = interpolate(sf, v_new)
+    e = np.full(m.shape, 1.0)
+    heat = transfer.transfer_heat(state, m, v_old, v_new, vel, e, 1e6)
+    x = state.nodes - state.nodes.mean(axis=0)
+    got = interpolate(sf, np.concatenate([v_old, v_new, np.sum(v_old**2, 1)[:, None],
+                                          np.sum(v_new**2, 1)[:, None], x,
+                                          (v_old[:, :, None] * x[:, None, :]).reshape(-1, 4)],
+                                         axis=1))
+    w_old, w_new, s_old, s_new = got[:, :2], got[:, 2:4], got[:, 4], got[:, 5]
+    M, xb = got[:, 8:].reshape(-1, 2, 2), got[:, 6:8]
+    c = (m @ vel) / m.sum()
+    lost = (np.sum(v * (v - 2 * w_old), 1) + s_old
+            - 2 * np.sum(C * (M - w_old[:, :, None] * xb[:, None, :]), axis=(1, 2))
+            + s_new - np.sum(vel**2, 1) - 2 * ((w_new - vel) @ c))
+    big = (np.sum(v**2 + 2 * np.abs(v * w_old), 1) + s_old + s_new + np.sum(vel**2, 1)
+           + 2 * np.sum(np.abs(C) * (np.abs(M) + np.abs(w_old[:, :, None] * xb[:, None, :])),
+                        axis=(1, 2)) + 2 * (np.abs(w_new - vel) @ np.abs(c)))
+    assert np.all(np.abs(heat - 0.5 * lost) <= 64 * eps * 0.5 * big)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from monge.core.arrays import pad_tensors
+from monge.core.transport import compose
 from monge.materials.base import Kinematics
 from monge.materials.viscosity import artificial_viscosity
 from monge.solvers.flow.state import Model, State
@@ -47,7 +48,7 @@ def update_materials(model: Model, state: State, dF: np.ndarray, rho: np.ndarray
         F = state.F.copy()
         F[:, 0, :] *= dF[:, 0, 0, None]
     else:
-        F = np.matmul(dF3, state.F)
+        F = compose(dF3, state.F)
     stress = np.empty_like(state.stress)
     mats = []
     for body, ps, st in zip(model.case.bodies, model.point_slices, state.materials, strict=True):

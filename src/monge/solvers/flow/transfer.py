@@ -12,6 +12,7 @@ uniform translation is kept exactly (l_a/m_a = v by the partition of unity).
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from monge.core.shape import ShapeFunctions
@@ -52,13 +53,30 @@ def momentum(sf: ShapeFunctions, state: State) -> np.ndarray:
         return scatter(sf, m[:, None] * state.velocity)
     C = state.velocity_gradient
     d = C.shape[1]
-    mC = m[:, None, None] * C
     # x̄_p = Σ_a N_a x_a rather than x_p: equal up to the Newton tolerance of the shape
     # functions, and with x̄_p the sum Σ_a l_a = Σ_p m_p v_p holds to round-off.
     xbar = interpolate(sf, state.nodes)
-    rhs = m[:, None] * state.velocity - np.matmul(mC, xbar[:, :, None])[:, :, 0]
-    both = scatter(sf, np.concatenate([rhs, mC.reshape(-1, d * d)], axis=1))
+    w = np.empty((m.shape[0], d + d * d))
+    _apic_weights(m, np.ascontiguousarray(state.velocity), np.ascontiguousarray(C), xbar, w)
+    both = scatter(sf, w)
     return both[:, :d] + np.matmul(both[:, d:].reshape(-1, d, d), state.nodes[:, :, None])[:, :, 0]
+
+
+@nb.njit(parallel=True, cache=True)
+def _apic_weights(m, v, C, xbar, out):  # pragma: no cover - compiled
+    """What :func:`momentum` scatters: out[p, :d] = m_p v_p − m_p C_p x̄_p and out[p, d:] =
+    m_p C_p (row-major), in one pass (numpy's products of (P, d, d) stacks took 9 of a 3D flow
+    step's 270 ms on two threads)."""
+    P, d = v.shape
+    for p in nb.prange(P):
+        mp = m[p]
+        for i in range(d):
+            acc = 0.0
+            for j in range(d):
+                mc = mp * C[p, i, j]
+                out[p, d + d * i + j] = mc
+                acc += mc * xbar[p, j]
+            out[p, i] = mp * v[p, i] - acc
 
 
 def to_nodes(state: State, m_a: np.ndarray, m_live: np.ndarray,
@@ -187,19 +205,41 @@ def transfer_heat(state: State, m_live: np.ndarray, v_old: np.ndarray, v_new: np
         x = state.nodes - state.nodes.mean(axis=0)
         cols += [x, (v_old[:, :, None] * x[:, None, :]).reshape(-1, d * d)]
     got = interpolate(state.sf, np.concatenate(cols, axis=1))
-    w_old, w_new = got[:, :d], got[:, d:2 * d]  # Σ_a N_ap v_a
-    s_old, s_new = got[:, 2 * d], got[:, 2 * d + 1]  # Σ_a N_ap |v_a|²
-    v = state.velocity
-    lost = np.sum(v * (v - 2.0 * w_old), axis=1) + s_old  # Σ_a N_ap |v_p − v_a|²
-    if C is not None:
-        xbar = got[:, 2 * d + 2:3 * d + 2]
-        M = got[:, 3 * d + 2:].reshape(-1, d, d)  # Σ_a N_ap v_a ⊗ x_a
-        lost -= 2.0 * np.sum(C * (M - w_old[:, :, None] * xbar[:, None, :]), axis=(1, 2))
     c = (m_live @ vel) / max(float(m_live.sum()), 1e-300)
-    lost += s_new - np.sum(vel**2, axis=1) - 2.0 * ((w_new - vel) @ c)
-    heat = np.divide(0.5 * m_live * lost, state.mass, out=np.zeros_like(lost),
-                     where=m_live > 0)
-    return np.maximum(heat, -limit * np.maximum(energy, 0.0))
+    heat = np.empty(got.shape[0])
+    _heat(got, np.ascontiguousarray(state.velocity),
+          np.empty((0, d, d)) if C is None else np.ascontiguousarray(C),
+          np.ascontiguousarray(vel), c, m_live, state.mass, energy, float(limit), heat)
+    return heat
+
+
+@nb.njit(parallel=True, cache=True)
+def _heat(got, v, C, vel, c, m_live, mass, energy, limit, heat):  # pragma: no cover
+    """The per-point shares of :func:`transfer_heat` from the interpolated columns ``got``
+    (Σ_a N_ap of v_a^old, v_a^new, |v_a^old|², |v_a^new|², and with C (APIC) x_a and
+    v_a^old ⊗ x_a), in one pass over the points."""
+    P, d = v.shape
+    apic = C.shape[0] > 0
+    for p in nb.prange(P):
+        lost = 0.0
+        for i in range(d):  # Σ_a N_ap |v_p − v_a|² = |v_p|² − 2 v_p·w_old + Σ N |v_a|²
+            lost += v[p, i] * (v[p, i] - 2.0 * got[p, i])
+        lost += got[p, 2 * d]
+        if apic:
+            acc = 0.0  # Σ_a N_ap v_a·C_p δ_ap = C_p : (Σ N v_a ⊗ x_a − w_old ⊗ x̄_p)
+            for i in range(d):
+                for j in range(d):
+                    acc += C[p, i, j] * (got[p, 3 * d + 2 + d * i + j]
+                                         - got[p, i] * got[p, 2 * d + 2 + j])
+            lost -= 2.0 * acc
+        vv = 0.0
+        wc = 0.0
+        for i in range(d):
+            vv += vel[p, i] * vel[p, i]
+            wc += (got[p, d + i] - vel[p, i]) * c[i]
+        lost += got[p, 2 * d + 1] - vv - 2.0 * wc
+        h = 0.5 * m_live[p] * lost / mass[p] if m_live[p] > 0 else 0.0
+        heat[p] = max(h, -limit * max(energy[p], 0.0))
 
 
 def carry_nodal_momentum(model: Model, state: State, sf: ShapeFunctions, node_mass: np.ndarray,
