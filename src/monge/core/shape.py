@@ -763,6 +763,48 @@ def _compact(indptr, indices, values, grads, new_indptr, out_idx, out_val, out_g
                 pos += 1
 
 
+@nb.njit(cache=True, inline="always")
+def _inside(p, a, x, nodes, beta, pbeta, log_tol):
+    """Whether node a is in the support of point p: the prior weight exp(−β|x_p − x_a|²) at
+    or above the cut-off, the test of :func:`_gather`."""
+    v0 = x[p, 0] - nodes[a, 0]
+    v1 = x[p, 1] - nodes[a, 1]
+    v2 = x[p, 2] - nodes[a, 2]
+    return -min(beta[a], pbeta[p]) * (v0 * v0 + v1 * v1 + v2 * v2) >= log_tol
+
+
+@nb.njit(parallel=True, cache=True)
+def _support_counts(x, nodes, beta, pbeta, indptr, indices, log_tol, counts):
+    for p in nb.prange(indptr.shape[0] - 1):
+        c = 0
+        for j in range(indptr[p], indptr[p + 1]):
+            c += 1 if _inside(p, indices[j], x, nodes, beta, pbeta, log_tol) else 0
+        counts[p + 1] = c
+
+
+@nb.njit(parallel=True, cache=True)
+def _support_rows(x, nodes, beta, pbeta, indptr, indices, log_tol, new_indptr, out):
+    for p in nb.prange(indptr.shape[0] - 1):
+        k = new_indptr[p]
+        for j in range(indptr[p], indptr[p + 1]):
+            a = indices[j]
+            if _inside(p, a, x, nodes, beta, pbeta, log_tol):
+                out[k] = a
+                k += 1
+
+
+def _supports(x3, X3, beta, pbeta, indptr, indices, log_tol):
+    """The candidate rows cut to the supports, in the candidates' order. The LME kernel then
+    takes every entry (its own test, compiled apart, may still leave out a candidate within
+    round-off of the cut-off: that entry gets value and gradient 0)."""
+    counts = np.zeros(indptr.shape[0], dtype=np.int64)
+    _support_counts(x3, X3, beta, pbeta, indptr, indices, log_tol, counts)
+    new_indptr = np.cumsum(counts)
+    out = np.empty(int(new_indptr[-1]), dtype=np.int64)
+    _support_rows(x3, X3, beta, pbeta, indptr, indices, log_tol, new_indptr, out)
+    return new_indptr, out
+
+
 @nb.njit(parallel=True, cache=True)
 def _row_counts(indptr, values, counts):
     for p in nb.prange(indptr.shape[0] - 1):
@@ -806,6 +848,8 @@ def shape_functions(
         newton_tol: stop when |r| ≤ newton_tol · (support size).
         compact: drop the candidates outside the support (value 0) from the CSR arrays; a
             solver that reuses a Verlet list may keep them (``compact=False``) and save a copy.
+            Given ``candidates``, the rows are cut to the supports before the Newton solves; a
+            candidate within round-off of the cut-off may then remain with value 0.
         point_h: optional spacing per evaluation point; the pair (p, a) then uses
             β = γ / max(h_a, h_p)², which widens the support of a point that sits in a gap of
             the node cloud. β is frozen at the point: the gradients are those of the functions
@@ -842,6 +886,15 @@ def shape_functions(
         prad = None if point_h is None else support_radius(ph, gamma, tol)
         candidates = range_search(x, X, support_radius(hv, gamma, tol), prad)
     indptr, indices = candidates
+    x3 = pad_vectors(x)  # the kernel runs one 3D loop for d = 1, 2, 3 (zeros pad the others)
+    X3 = pad_vectors(X)
+    cut = compact and not own and x.shape[0] > 0
+    if cut:
+        # A Verlet list holds about a quarter of its candidates outside the supports: cut the
+        # rows first (two light passes) rather than compute into the full rows and compact
+        # them after (a third as many bytes written, no zeros to clear or drop).
+        indptr, indices = _supports(x3, X3, beta, pbeta, np.asarray(indptr, np.int64),
+                                    np.asarray(indices, np.int64), float(np.log(tol)))
     lam = np.zeros((x.shape[0], dim)) if lam0 is None else np.array(lam0, dtype=np.float64)
     values = np.empty(indices.shape[0])
     grads = np.empty((indices.shape[0], dim))
@@ -849,8 +902,6 @@ def shape_functions(
     threads = nb.get_num_threads()
     nchunks = max(1, min(x.shape[0], 16 * threads))
     maxrow = int(np.max(np.diff(indptr), initial=1)) if x.shape[0] else 1
-    x3 = pad_vectors(x)  # the kernel runs one 3D loop for d = 1, 2, 3 (zeros pad the others)
-    X3 = pad_vectors(X)
     serial = threads == 1 or x.shape[0] < SERIAL_BELOW
     args = (x3, X3, beta, pbeta, indptr, indices, float(np.log(tol)), lam, int(max_iter),
             float(newton_tol), values, grads, status)
@@ -874,7 +925,7 @@ def shape_functions(
         raise ShapeFunctionError(p, x[p], _REASONS[int(status[p])], count=bad.size,
                                  points=bad)
     sf = ShapeFunctions(indptr, indices, values, grads, lam, n)
-    if not compact:
+    if not compact or cut:
         return sf
     out = compacted(sf)
     if out is sf and not own:

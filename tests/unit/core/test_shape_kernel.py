@@ -214,6 +214,28 @@ def test_compacted_rows_drop_the_candidates_outside_the_support_and_change_no_su
     assert compacted(tight) is tight
 
 
+def test_verlet_rows_cut_before_the_solves_give_the_compacted_functions():
+    # compact=True with a candidate list cuts the rows to the supports first (shape._supports)
+    # and solves on those: the same entries in the same order as the functions computed on the
+    # full rows and compacted after, and the same values to round-off.
+    from monge.core.shape import compacted
+
+    rng = np.random.default_rng(6)
+    nodes = _lattice(3, 9)
+    h = 1 / 8
+    x = 0.25 + 0.5 * rng.random((60, 3))
+    cand = range_search(x, nodes, support_radius(h, 1.8, 1e-6) + h)
+    full = compacted(shape_functions(x, nodes, h=h, candidates=cand, compact=False))
+    cut = shape_functions(x, nodes, h=h, candidates=cand, compact=True)
+    assert cut.nnz < cand[1].size
+    np.testing.assert_array_equal(cut.indptr, full.indptr)
+    np.testing.assert_array_equal(cut.indices, full.indices)
+    np.testing.assert_allclose(cut.values, full.values, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(cut.gradients, full.gradients, rtol=0,
+                               atol=1e-13 * np.abs(full.gradients).max())
+    np.testing.assert_array_equal(cut.lam, full.lam)
+
+
 def test_weights_beyond_the_range_of_exp_are_shifted():
     # γ = 2400 and tol = 1e-320: the two nodes around a midpoint carry prior exponents −600, so
     # Z = 2e^-600 ≈ 5e-261 lies below the unshifted range (1e-250): the kernel must find the
