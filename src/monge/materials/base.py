@@ -28,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
+import numba as nb
 import numpy as np
 
 State = dict[str, np.ndarray]
@@ -52,15 +53,48 @@ class Kinematics:
         """The mid-step velocity gradient L = (ΔF − I) ΔF_{½}⁻¹ / Δt, ΔF_{½} = ½(I + ΔF):
         second-order accurate at the midpoint configuration, exact for a steady affine flow's
         rate of deformation to O(Δt²)."""
-        eye = np.eye(3)
-        half = 0.5 * (eye + self.dF)
-        return np.linalg.solve(half.transpose(0, 2, 1),
-                               (self.dF - eye).transpose(0, 2, 1)).transpose(0, 2, 1) / self.dt
+        out = np.empty(self.dF.shape)
+        _midpoint_rate(np.ascontiguousarray(self.dF, dtype=np.float64), float(self.dt), out)
+        return out
 
     def rate_of_deformation(self) -> np.ndarray:
         """D = sym L at the midpoint."""
         L = self.velocity_gradient()
         return 0.5 * (L + L.transpose(0, 2, 1))
+
+
+@nb.njit(parallel=True, cache=True)
+def _midpoint_rate(dF, dt, out):  # pragma: no cover - compiled
+    """L = (ΔF − I) H⁻¹ / Δt with H = ½(I + ΔF), H⁻¹ by its adjugate, point by point (numpy's
+    stacked solve calls LAPACK once per point: 50 ms at 1e5 points). H is near the identity
+    for any step the CFL condition admits, so the adjugate is as accurate as a pivoted LU."""
+    for p in nb.prange(dF.shape[0]):
+        h00 = 0.5 * (1.0 + dF[p, 0, 0])
+        h11 = 0.5 * (1.0 + dF[p, 1, 1])
+        h22 = 0.5 * (1.0 + dF[p, 2, 2])
+        h01 = 0.5 * dF[p, 0, 1]
+        h02 = 0.5 * dF[p, 0, 2]
+        h10 = 0.5 * dF[p, 1, 0]
+        h12 = 0.5 * dF[p, 1, 2]
+        h20 = 0.5 * dF[p, 2, 0]
+        h21 = 0.5 * dF[p, 2, 1]
+        a00 = h11 * h22 - h12 * h21
+        a01 = h02 * h21 - h01 * h22
+        a02 = h01 * h12 - h02 * h11
+        a10 = h12 * h20 - h10 * h22
+        a11 = h00 * h22 - h02 * h20
+        a12 = h02 * h10 - h00 * h12
+        a20 = h10 * h21 - h11 * h20
+        a21 = h01 * h20 - h00 * h21
+        a22 = h00 * h11 - h01 * h10
+        r = 1.0 / ((h00 * a00 + h01 * a10 + h02 * a20) * dt)
+        for i in range(3):
+            g0 = dF[p, i, 0] - (1.0 if i == 0 else 0.0)
+            g1 = dF[p, i, 1] - (1.0 if i == 1 else 0.0)
+            g2 = dF[p, i, 2] - (1.0 if i == 2 else 0.0)
+            out[p, i, 0] = (g0 * a00 + g1 * a10 + g2 * a20) * r
+            out[p, i, 1] = (g0 * a01 + g1 * a11 + g2 * a21) * r
+            out[p, i, 2] = (g0 * a02 + g1 * a12 + g2 * a22) * r
 
 
 class Material(Protocol):

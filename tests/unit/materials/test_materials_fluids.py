@@ -208,3 +208,26 @@ def test_artificial_viscosity_in_compression():
     assert q == pytest.approx(expected, rel=1e-14)
     assert np.all(q > 0) and np.all(np.diff(q) > 0)
     assert artificial_viscosity(div, np.full(4, rho), np.full(4, c), ell, 0.0, 0.0).max() == 0.0
+
+
+def test_midpoint_velocity_gradient_is_the_solve_it_replaces_to_round_off():
+    """L = (ΔF − I) H⁻¹/Δt, H = ½(I + ΔF), by the adjugate kernel against numpy's pivoted
+    solve, for increments up to 20 % (beyond any CFL-limited step), to a few ulps of |L|
+    times the condition number of H; and exact for a rigid rotation's increment: L skew."""
+    rng = np.random.default_rng(7)
+    dt = 1e-3
+    dF = np.eye(3) + 0.2 * rng.uniform(-1.0, 1.0, (200, 3, 3))
+    L = Kinematics(dF, dF, np.ones(200), np.ones(200), dt).velocity_gradient()
+    eye = np.eye(3)
+    half = 0.5 * (eye + dF)
+    ref = np.linalg.solve(half.transpose(0, 2, 1), (dF - eye).transpose(0, 2, 1)
+                          ).transpose(0, 2, 1) / dt
+    cond = np.linalg.cond(half)
+    err = np.abs(L - ref).max(axis=(1, 2)) / np.abs(ref).max(axis=(1, 2))
+    assert np.all(err <= 16 * np.finfo(float).eps * cond)
+    # ΔF = exp(W Δt) of a spin W: the Cayley midpoint rule gives L = W to second order, and
+    # L is skew (D = 0) exactly up to round-off
+    c, s = np.cos(0.01), np.sin(0.01)
+    R = np.array([[[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]])
+    D = Kinematics(R, R, np.ones(1), np.ones(1), dt).rate_of_deformation()
+    assert np.abs(D).max() <= 8 * np.finfo(float).eps / dt
