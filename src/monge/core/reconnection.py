@@ -238,9 +238,9 @@ def reconnect(conn: Connectivity, nodes: np.ndarray, node_h: np.ndarray, points:
 
     ``previous``: the shape functions that mapped the points here; the new supports then reach
     every node that carried weight, which keeps each point inside the hull of its support
-    however much the flow distorts the cloud.  ``compact``: drop the Verlet candidates outside
-    the support (:func:`~monge.core.shape.compacted`), for a solver that sweeps the rows many
-    times before the next reconnection."""
+    however much the flow distorts the cloud.  ``compact``: the rows cut to the supports before
+    the Newton solves (``shape_functions(..., compact=True)``), for a solver that sweeps them
+    many times before the next reconnection; the Verlet list itself is kept whole."""
     radius = support_radius(node_h, gamma, tol)
     factor = float(support_radius(1.0, gamma, tol))
     # The point spacing is recomputed when the Verlet list is rebuilt, and frozen in between.

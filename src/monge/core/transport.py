@@ -588,6 +588,17 @@ def nonaffine_residual(sf: ShapeFunctions, nodes: np.ndarray, points: np.ndarray
 
 # --- push-forward rules, exact per particle (docs/theory.md §1.5) ------------------------------
 
+@nb.njit(inline="always")
+def adjugate3(m00, m01, m02, m10, m11, m12, m20, m21, m22):  # pragma: no cover - compiled
+    """The adjugate of a 3 × 3 matrix, row-major (its columns are the cross products of the rows
+    two by two: adj M = det M · M⁻¹), each entry a difference of two rounded products. Inlined
+    into the kernels that invert a matrix or take a simplex's volume gradient; unused entries
+    are dropped by the compiler."""
+    return (m11 * m22 - m12 * m21, m02 * m21 - m01 * m22, m01 * m12 - m02 * m11,
+            m12 * m20 - m10 * m22, m00 * m22 - m02 * m20, m02 * m10 - m00 * m12,
+            m10 * m21 - m11 * m20, m01 * m20 - m00 * m21, m00 * m11 - m01 * m10)
+
+
 @nb.njit(parallel=True, cache=True)
 def _det(F, out):
     d = F.shape[1]

@@ -31,6 +31,8 @@ from typing import Protocol
 import numba as nb
 import numpy as np
 
+from monge.core.transport import adjugate3
+
 State = dict[str, np.ndarray]
 
 
@@ -78,15 +80,8 @@ def _midpoint_rate(dF, dt, out):  # pragma: no cover - compiled
         h12 = 0.5 * dF[p, 1, 2]
         h20 = 0.5 * dF[p, 2, 0]
         h21 = 0.5 * dF[p, 2, 1]
-        a00 = h11 * h22 - h12 * h21
-        a01 = h02 * h21 - h01 * h22
-        a02 = h01 * h12 - h02 * h11
-        a10 = h12 * h20 - h10 * h22
-        a11 = h00 * h22 - h02 * h20
-        a12 = h02 * h10 - h00 * h12
-        a20 = h10 * h21 - h11 * h20
-        a21 = h01 * h20 - h00 * h21
-        a22 = h00 * h11 - h01 * h10
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = adjugate3(h00, h01, h02, h10, h11, h12,
+                                                                h20, h21, h22)
         r = 1.0 / ((h00 * a00 + h01 * a10 + h02 * a20) * dt)
         for i in range(3):
             g0 = dF[p, i, 0] - (1.0 if i == 0 else 0.0)

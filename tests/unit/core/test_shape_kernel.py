@@ -144,16 +144,26 @@ def test_nodal_and_point_spacing_equal_a_dense_computation_to_round_off():
     _check_against_dense(sf, x, nodes, lambda q: np.minimum(beta, 1.8 / ph[q] ** 2), 1 / 7)
 
 
-def test_candidates_beyond_the_support_give_the_same_functions():
-    # A Verlet list (candidates outside the support) takes the compacting path of the kernel;
-    # a range search at the support radius the in-place one. Same functions to round-off.
-    rng = np.random.default_rng(4)
+def _verlet_cloud(seed, points):
+    """A lattice of nodes (h = 1/8), points inside it, and a candidate list one h wider than
+    the support radius (a Verlet list's skin): (rng, nodes, h, x, candidates)."""
+    rng = np.random.default_rng(seed)
     nodes = _lattice(3, 9)
     h = 1 / 8
-    x = 0.25 + 0.5 * rng.random((40, 3))
+    x = 0.25 + 0.5 * rng.random((points, 3))
+    return rng, nodes, h, x, range_search(x, nodes, support_radius(h, 1.8, 1e-6) + h)
+
+
+def test_candidates_beyond_the_support_give_the_same_functions():
+    # A Verlet list (candidates outside the support) takes the compacting path of the kernel
+    # (kept in the rows with compact=False, dropped after by compacted(); compact=True would cut
+    # the rows first, test_verlet_rows_cut_…); a range search at the support radius the in-place
+    # one. Same functions to round-off.
+    from monge.core.shape import compacted
+
+    _, nodes, h, x, cand = _verlet_cloud(4, 40)
     tight = shape_functions(x, nodes, h=h)
-    wide = shape_functions(x, nodes, h=h,
-                           candidates=range_search(x, nodes, support_radius(h, 1.8, 1e-6) + h))
+    wide = compacted(shape_functions(x, nodes, h=h, candidates=cand, compact=False))
     assert np.array_equal(np.diff(tight.indptr), np.diff(wide.indptr))
     for q in range(len(x)):
         a = slice(tight.indptr[q], tight.indptr[q + 1])
@@ -175,11 +185,7 @@ def test_compacted_rows_drop_the_candidates_outside_the_support_and_change_no_su
     from monge.core import transport
     from monge.core.shape import compacted
 
-    rng = np.random.default_rng(5)
-    nodes = _lattice(3, 9)
-    h = 1 / 8
-    x = 0.25 + 0.5 * rng.random((60, 3))
-    cand = range_search(x, nodes, support_radius(h, 1.8, 1e-6) + h)
+    rng, nodes, h, x, cand = _verlet_cloud(5, 60)
     wide = shape_functions(x, nodes, h=h, candidates=cand, compact=False)
     tight = compacted(wide)
     zeros = wide.values == 0.0
@@ -220,11 +226,7 @@ def test_verlet_rows_cut_before_the_solves_give_the_compacted_functions():
     # full rows and compacted after, and the same values to round-off.
     from monge.core.shape import compacted
 
-    rng = np.random.default_rng(6)
-    nodes = _lattice(3, 9)
-    h = 1 / 8
-    x = 0.25 + 0.5 * rng.random((60, 3))
-    cand = range_search(x, nodes, support_radius(h, 1.8, 1e-6) + h)
+    _, nodes, h, x, cand = _verlet_cloud(6, 60)
     full = compacted(shape_functions(x, nodes, h=h, candidates=cand, compact=False))
     cut = shape_functions(x, nodes, h=h, candidates=cand, compact=True)
     assert cut.nnz < cand[1].size

@@ -56,7 +56,7 @@ import numpy as np
 from monge.case.flow import FlowCase
 from monge.core.geometry import Domain
 from monge.core.shape import ShapeFunctions
-from monge.core.transport import interpolate, nodal_average, scatter
+from monge.core.transport import adjugate3, interpolate, nodal_average, scatter
 from monge.errors import CaseError, NumericalError
 
 # The bodies fill the container when their initial volumes sum to its volume to this relative
@@ -93,20 +93,12 @@ def _simplex_volumes3(x, elements, sign, gradient, V, G):  # pragma: no cover - 
         c0 = x[i3, 0] - x[i0, 0]
         c1 = x[i3, 1] - x[i0, 1]
         c2 = x[i3, 2] - x[i0, 2]
-        # cof rows: b × c, c × a, a × b
-        p0 = b1 * c2 - b2 * c1
-        p1 = b2 * c0 - b0 * c2
-        p2 = b0 * c1 - b1 * c0
+        # the adjugate's columns: b × c, c × a, a × b
+        p0, q0, r0, p1, q1, r1, p2, q2, r2 = adjugate3(a0, a1, a2, b0, b1, b2, c0, c1, c2)
         s = sign[e]
         V[e] = s * ((a0 * p0 + a1 * p1) + a2 * p2) / 6.0
         if not gradient:
             continue
-        q0 = c1 * a2 - c2 * a1
-        q1 = c2 * a0 - c0 * a2
-        q2 = c0 * a1 - c1 * a0
-        r0 = a1 * b2 - a2 * b1
-        r1 = a2 * b0 - a0 * b2
-        r2 = a0 * b1 - a1 * b0
         G[e, 1, 0] = s * p0 / 6.0
         G[e, 1, 1] = s * p1 / 6.0
         G[e, 1, 2] = s * p2 / 6.0

@@ -28,6 +28,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from monge.core.transport import adjugate3
+
 
 @nb.njit(cache=True)
 def fields(indptr, indices, values, grads, z, n, d, disp, F):
@@ -266,15 +268,10 @@ def inverse3(F, J, Finv):
     for p in range(F.shape[0]):
         f = F[p]
         r = 1.0 / J[p]
-        Finv[p, 0, 0] = (f[1, 1] * f[2, 2] - f[1, 2] * f[2, 1]) * r
-        Finv[p, 0, 1] = (f[0, 2] * f[2, 1] - f[0, 1] * f[2, 2]) * r
-        Finv[p, 0, 2] = (f[0, 1] * f[1, 2] - f[0, 2] * f[1, 1]) * r
-        Finv[p, 1, 0] = (f[1, 2] * f[2, 0] - f[1, 0] * f[2, 2]) * r
-        Finv[p, 1, 1] = (f[0, 0] * f[2, 2] - f[0, 2] * f[2, 0]) * r
-        Finv[p, 1, 2] = (f[0, 2] * f[1, 0] - f[0, 0] * f[1, 2]) * r
-        Finv[p, 2, 0] = (f[1, 0] * f[2, 1] - f[1, 1] * f[2, 0]) * r
-        Finv[p, 2, 1] = (f[0, 1] * f[2, 0] - f[0, 0] * f[2, 1]) * r
-        Finv[p, 2, 2] = (f[0, 0] * f[1, 1] - f[0, 1] * f[1, 0]) * r
+        adj = adjugate3(f[0, 0], f[0, 1], f[0, 2], f[1, 0], f[1, 1], f[1, 2], f[2, 0], f[2, 1],
+                        f[2, 2])
+        for k in range(9):
+            Finv[p, k // 3, k % 3] = adj[k] * r
 
 
 @nb.njit(cache=True)
